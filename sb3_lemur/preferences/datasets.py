@@ -1,0 +1,539 @@
+"""Durable, append-only preference datasets: one per teacher, written as the labels arrive.
+
+On-disk format, version 1. One directory per teacher holds two files.
+
+``meta.json``: a UTF-8 JSON object, written once and atomically (``meta.json.tmp``, fsync, ``os.replace``, fsync of
+the directory)::
+
+    {"format": "sb3-lemur-preferences", "version": 1, "teacher_name": "speed",
+     "obs_dim": 11, "action_dim": 3, "segment_length": 50}
+
+``labels.bin``: nothing but a sequence of records, one per answered query, in the order answered (no file header).
+Each record is a 16-byte header, packed little-endian as ``struct`` format ``"<4sQI"``:
+
+- ``magic``, 4 bytes: ``b"LPR1"``
+- ``payload_length``, uint64: the number of payload bytes that follow the header
+- ``payload_crc32``, uint32: ``zlib.crc32(payload)``
+
+followed by the payload: one ``.npy`` file (as ``np.save`` writes it) holding a 0-d structured array, so
+``record = np.load(io.BytesIO(payload), allow_pickle=False)`` and ``record["label"]`` reads it. Its little-endian
+fields, in this order:
+
+- ``observations0``: float32 (H, obs_dim), the states s_t of the first segment sigma^0
+- ``actions0``: float32 (H, action_dim), its actions a_t
+- ``next_observations0``: float32 (H, obs_dim), its next states s_{t+1}
+- ``observations1``, ``actions1``, ``next_observations1``: the same for the second segment sigma^1
+- ``label``: float32, Eq. 1: 1.0 = sigma^1 preferred, 0.0 = sigma^0 preferred, 0.5 = equally preferable (skipped
+  queries are not stored)
+- ``step``: int64, the environment step at which the query was answered
+- ``query_id``: int64, the query's id (by default a counter over the queries asked of this dataset, skipped ones
+  included, so the ids of stored records increase and a gap marks a skipped query)
+
+Every record of a dataset has the same dtype, hence the same payload length. A reader in another language can skip
+the ``.npy`` header (its length is in the header's bytes 8-9, NumPy format 1.0) and read the fields packed in order.
+
+Native (ground-truth) rewards are never written: the learner reads only what a human teacher could have seen.
+
+Durability: :meth:`PreferenceDataset.append` writes its records, flushes and fsyncs before it returns, so an appended
+label survives a crash or kill. A crash mid-write leaves a torn tail (short header, short payload or CRC mismatch);
+:meth:`PreferenceDataset.open` keeps the records before it, truncates the file back to the last valid record and warns
+with the number of bytes dropped. One process writes a dataset at a time.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import struct
+import warnings
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_lemur.preferences.segments import SegmentBatch
+
+FORMAT_NAME = "sb3-lemur-preferences"
+FORMAT_VERSION = 1
+META_FILE = "meta.json"
+LABELS_FILE = "labels.bin"
+RECORD_MAGIC = b"LPR1"
+RECORD_HEADER = struct.Struct("<4sQI")  # magic, payload length, CRC32 of the payload
+SEGMENT_FIELDS = ("observations", "actions", "next_observations")
+LABEL_VALUES = (0.0, 0.5, 1.0)
+_INITIAL_CAPACITY = 64
+
+
+class CorruptTailWarning(UserWarning):
+    """Issued when opening a dataset drops a torn or corrupt tail of ``labels.bin``."""
+
+
+def _fsync_directory(directory: Path) -> None:
+    # Makes a created or renamed file's directory entry durable; not every platform can open a directory.
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _write_atomically(path: Path, content: bytes) -> None:
+    temporary = path.with_name(path.name + ".tmp")
+    with open(temporary, "wb") as file:
+        file.write(content)
+        file.flush()
+        os.fsync(file.fileno())
+    os.replace(temporary, path)
+    _fsync_directory(path.parent)
+
+
+def _check_positive_int(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def frame_record(payload: bytes) -> bytes:
+    """One ``labels.bin`` record: the 16-byte header (magic, length, CRC32) followed by the payload.
+
+    :param payload: the record's payload
+    """
+    return RECORD_HEADER.pack(RECORD_MAGIC, len(payload), zlib.crc32(payload)) + payload
+
+
+def record_dtype(obs_dim: int, action_dim: int, segment_length: int) -> np.dtype:
+    """The structured dtype of one record's payload (see the module docstring).
+
+    :param obs_dim: observation size
+    :param action_dim: action size
+    :param segment_length: H
+    """
+    dims = {"observations": obs_dim, "actions": action_dim, "next_observations": obs_dim}
+    fields: list[tuple[str, str] | tuple[str, str, tuple[int, int]]] = [
+        (field + side, "<f4", (segment_length, dims[field])) for side in "01" for field in SEGMENT_FIELDS
+    ]
+    fields += [("label", "<f4"), ("step", "<i8"), ("query_id", "<i8")]
+    return np.dtype(fields)
+
+
+def scan_records(data: bytes | memoryview) -> tuple[list[memoryview], int]:
+    """Split the content of ``labels.bin`` into record payloads, stopping at the first torn or corrupt record.
+
+    :param data: the file's bytes
+    :return: ``(payloads, valid_length)``: the intact payloads in order (views into ``data``) and the byte length of
+        the valid prefix
+    """
+    data = memoryview(data)
+    payloads: list[memoryview] = []
+    offset = 0
+    while offset + RECORD_HEADER.size <= len(data):
+        magic, length, crc = RECORD_HEADER.unpack_from(data, offset)
+        start = offset + RECORD_HEADER.size
+        if magic != RECORD_MAGIC or start + length > len(data):
+            break
+        payload = data[start : start + length]
+        if zlib.crc32(payload) != crc:
+            break
+        payloads.append(payload)
+        offset = start + length
+    return payloads, offset
+
+
+class PreferenceDataset:
+    """The labels one teacher gave, kept on disk (append-only) and in memory (for reward-model training).
+
+    Build it with :meth:`create`, :meth:`open` or :meth:`open_or_create`, not with the constructor. The in-memory arrays
+    are read-only views, (N, H, ·) float32 for segments, in the order the labels were appended.
+
+    :param directory: the dataset's directory
+    :param teacher_name: the teacher whose labels it holds
+    :param obs_dim: observation size
+    :param action_dim: action size
+    :param segment_length: H
+    """
+
+    def __init__(self, directory: str | os.PathLike, teacher_name: str, obs_dim: int, action_dim: int, segment_length: int):
+        self.directory = Path(directory)
+        self.teacher_name = teacher_name
+        self.obs_dim = obs_dim
+        self.action_dim = action_dim
+        self.segment_length = segment_length
+        self._size = 0
+        self._capacity = 0
+        self._file_length = 0  # bytes of labels.bin that hold valid records
+        self._next_query_id = 0
+        self._segments: dict[str, np.ndarray] = {}  # name + "0" / "1" -> (capacity, H, dim) float32
+        self._labels = np.empty(0, dtype=np.float32)  # (capacity,)
+        self._steps = np.empty(0, dtype=np.int64)  # (capacity,)
+        self._query_ids = np.empty(0, dtype=np.int64)  # (capacity,)
+        self._reserve(_INITIAL_CAPACITY)
+        self._record_dtype = record_dtype(obs_dim, action_dim, segment_length)
+        header = io.BytesIO()
+        np.save(header, np.zeros((), dtype=self._record_dtype), allow_pickle=False)
+        self._npy_header = header.getvalue()[: -self._record_dtype.itemsize]  # the same for every record
+
+    # ------------------------------------------------------------------ construction
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        """The content of ``meta.json``."""
+        return {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "teacher_name": self.teacher_name,
+            "obs_dim": self.obs_dim,
+            "action_dim": self.action_dim,
+            "segment_length": self.segment_length,
+        }
+
+    @property
+    def labels_path(self) -> Path:
+        """Path of ``labels.bin``."""
+        return self.directory / LABELS_FILE
+
+    @classmethod
+    def create(
+        cls, directory: str | os.PathLike, teacher_name: str, obs_dim: int, action_dim: int, segment_length: int
+    ) -> PreferenceDataset:
+        """Create an empty dataset in a new (or empty) directory.
+
+        :param directory: where to keep it (created with its parents)
+        :param teacher_name: the teacher whose labels it holds
+        :param obs_dim: observation size
+        :param action_dim: action size
+        :param segment_length: H
+        :raises ValueError: when the directory already holds a dataset
+        """
+        if not isinstance(teacher_name, str) or not teacher_name:
+            raise ValueError(f"teacher_name must be a non-empty string, got {teacher_name!r}")
+        dataset = cls(
+            directory,
+            teacher_name,
+            _check_positive_int(obs_dim, "obs_dim"),
+            _check_positive_int(action_dim, "action_dim"),
+            _check_positive_int(segment_length, "segment_length"),
+        )
+        path = dataset.directory
+        if (path / META_FILE).exists():
+            raise ValueError(f"{path} already holds a preference dataset: use PreferenceDataset.open or open_or_create")
+        labels_path = dataset.labels_path
+        if labels_path.exists() and labels_path.stat().st_size > 0:
+            raise ValueError(
+                f"{labels_path} holds labels but {path} has no {META_FILE}: move it away or pick another directory"
+            )
+        path.mkdir(parents=True, exist_ok=True)
+        # labels.bin first, meta.json last: meta.json is the commit point of the creation.
+        with open(labels_path, "wb") as file:
+            os.fsync(file.fileno())
+        _write_atomically(path / META_FILE, (json.dumps(dataset.meta, indent=2) + "\n").encode("utf-8"))
+        return dataset
+
+    @classmethod
+    def open(cls, directory: str | os.PathLike) -> PreferenceDataset:
+        """Reload a dataset exactly as it was appended; a torn or corrupt tail is dropped (with a warning).
+
+        :param directory: the dataset's directory
+        :raises ValueError: when the directory holds no dataset of this format
+        """
+        path = Path(directory)
+        meta_path = path / META_FILE
+        if not meta_path.exists():
+            raise ValueError(
+                f"no preference dataset in {path} ({META_FILE} missing): create one with PreferenceDataset.create"
+            )
+        try:
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as error:
+            raise ValueError(f"{meta_path} is not valid JSON ({error}): restore it or recreate the dataset") from error
+        if meta.get("format") != FORMAT_NAME or meta.get("version") != FORMAT_VERSION:
+            raise ValueError(
+                f"{meta_path} describes format {meta.get('format')!r} version {meta.get('version')!r}, "
+                f"expected {FORMAT_NAME!r} version {FORMAT_VERSION}: use a matching sb3_lemur version"
+            )
+        try:
+            dataset = cls(
+                path,
+                str(meta["teacher_name"]),
+                _check_positive_int(meta["obs_dim"], f"obs_dim in {meta_path}"),
+                _check_positive_int(meta["action_dim"], f"action_dim in {meta_path}"),
+                _check_positive_int(meta["segment_length"], f"segment_length in {meta_path}"),
+            )
+        except KeyError as error:
+            raise ValueError(f"{meta_path} lacks the entry {error}: restore it or recreate the dataset") from error
+        data = dataset.labels_path.read_bytes() if dataset.labels_path.exists() else b""
+        payloads, valid_length = scan_records(data)
+        if valid_length < len(data):
+            warnings.warn(
+                f"{dataset.labels_path}: dropped {len(data) - valid_length} bytes of a torn or corrupt tail after "
+                f"{len(payloads)} valid records (an interrupted write); the file was truncated and appends continue",
+                CorruptTailWarning,
+                stacklevel=2,
+            )
+            with open(dataset.labels_path, "r+b") as file:
+                file.truncate(valid_length)
+                file.flush()
+                os.fsync(file.fileno())
+        elif not dataset.labels_path.exists():
+            with open(dataset.labels_path, "wb") as file:
+                os.fsync(file.fileno())
+            _fsync_directory(path)
+        dataset._load(payloads)
+        dataset._file_length = valid_length
+        return dataset
+
+    @classmethod
+    def open_or_create(
+        cls, directory: str | os.PathLike, teacher_name: str, obs_dim: int, action_dim: int, segment_length: int
+    ) -> PreferenceDataset:
+        """Open the dataset in ``directory`` if there is one (checking that it matches), else create it.
+
+        :param directory: the dataset's directory
+        :param teacher_name: the teacher whose labels it holds
+        :param obs_dim: observation size
+        :param action_dim: action size
+        :param segment_length: H
+        :raises ValueError: when the existing dataset was created with other settings
+        """
+        if not (Path(directory) / META_FILE).exists():
+            return cls.create(directory, teacher_name, obs_dim, action_dim, segment_length)
+        dataset = cls.open(directory)
+        expected = {
+            "teacher_name": teacher_name,
+            "obs_dim": obs_dim,
+            "action_dim": action_dim,
+            "segment_length": segment_length,
+        }
+        for key, value in expected.items():
+            if dataset.meta[key] != value:
+                raise ValueError(
+                    f"the preference dataset in {dataset.directory} has {key}={dataset.meta[key]!r}, got {value!r}: "
+                    "use another directory or the dataset's own settings"
+                )
+        return dataset
+
+    # ------------------------------------------------------------------ loading and appending
+
+    def _reserve(self, needed: int) -> None:
+        if needed <= self._capacity:
+            return
+        capacity = max(needed, 2 * self._capacity, _INITIAL_CAPACITY)
+        dims = {"observations": self.obs_dim, "actions": self.action_dim, "next_observations": self.obs_dim}
+        for side in "01":
+            for field in SEGMENT_FIELDS:
+                grown = np.empty((capacity, self.segment_length, dims[field]), dtype=np.float32)
+                if field + side in self._segments:
+                    grown[: self._size] = self._segments[field + side][: self._size]
+                self._segments[field + side] = grown
+        for attribute, dtype in (("_labels", np.float32), ("_steps", np.int64), ("_query_ids", np.int64)):
+            grown = np.empty(capacity, dtype=dtype)
+            grown[: self._size] = getattr(self, attribute)[: self._size]
+            setattr(self, attribute, grown)
+        self._capacity = capacity
+
+    def _decode(self, index: int, payload: memoryview) -> memoryview | bytes:
+        """The raw bytes of one record's structured array, checked against the dataset's dtype."""
+        header_length = len(self._npy_header)
+        if len(payload) == header_length + self._record_dtype.itemsize and payload[:header_length] == self._npy_header:
+            return payload[header_length:]
+        # Not the header this version writes (another NumPy may pad it differently): parse it properly.
+        try:
+            record = np.load(io.BytesIO(payload), allow_pickle=False)
+        except (ValueError, EOFError, OSError) as error:
+            raise ValueError(
+                f"record {index} of {self.labels_path} is not a .npy payload ({error}): restore the file"
+            ) from error
+        if record.shape != () or record.dtype != self._record_dtype:
+            raise ValueError(
+                f"record {index} of {self.labels_path} holds {record.dtype} of shape {record.shape}, expected "
+                f"{self._record_dtype} of shape () (from {META_FILE}): the file does not belong to this dataset"
+            )
+        return record.tobytes()
+
+    def _load(self, payloads: list[memoryview]) -> None:
+        records = np.empty(len(payloads), dtype=self._record_dtype)
+        raw = records.view(np.uint8).reshape(len(payloads), self._record_dtype.itemsize)
+        for index, payload in enumerate(payloads):
+            raw[index] = np.frombuffer(self._decode(index, payload), dtype=np.uint8)
+        self._reserve(len(records))
+        for name, storage in self._segments.items():
+            storage[: len(records)] = records[name]
+        self._labels[: len(records)] = records["label"]
+        self._steps[: len(records)] = records["step"]
+        self._query_ids[: len(records)] = records["query_id"]
+        self._size = len(records)
+        self._next_query_id = int(self._query_ids[self._size - 1]) + 1 if self._size else 0
+
+    def _segment_arrays(self, batch: SegmentBatch, which: str, n_pairs: int) -> dict[str, np.ndarray]:
+        dims = {"observations": ("obs_dim", self.obs_dim), "actions": ("action_dim", self.action_dim)}
+        dims["next_observations"] = dims["observations"]
+        arrays = {}
+        for field in SEGMENT_FIELDS:
+            array = np.asarray(getattr(batch, field), dtype=np.float32)
+            dim_name, dim = dims[field]
+            expected = (n_pairs, self.segment_length, dim)
+            if array.ndim != 3:
+                raise ValueError(f"{which}.{field} must be 3-D (B, H, {dim_name}) = {expected}, got shape {array.shape}")
+            axis_names = ("B (the number of labels)", "H (segment_length)", dim_name)
+            for axis, (axis_name, wanted) in enumerate(zip(axis_names, expected)):
+                if array.shape[axis] != wanted:
+                    raise ValueError(
+                        f"{which}.{field} has shape {array.shape}, expected {expected}: {axis_name} differs "
+                        f"({array.shape[axis]} instead of {wanted})"
+                    )
+            arrays[field] = array
+        return arrays
+
+    def append(
+        self,
+        first: SegmentBatch,
+        second: SegmentBatch,
+        labels: np.ndarray,
+        step: int,
+        query_ids: np.ndarray | None = None,
+    ) -> int:
+        """Store a teacher's answers durably (on disk, fsynced) and in memory; skipped (nan) answers are not stored.
+
+        Only observations, actions and next observations are written; ``native_rewards`` never are.
+
+        :param first: the B first segments
+        :param second: the B second segments
+        :param labels: (B,) answers from :meth:`Teacher.label`: 0, 0.5, 1 or nan
+        :param step: the environment step at which the queries were answered
+        :param query_ids: (B,) ids of the queries; defaults to the next B values of the dataset's query counter
+        :return: the number of records stored
+        :raises ValueError: when a shape differs from the dataset's or a label is not 0, 0.5, 1 or nan
+        """
+        label_array = np.asarray(labels, dtype=np.float64)
+        if label_array.ndim != 1:
+            raise ValueError(f"labels must be a 1-D array (B,), got shape {label_array.shape}")
+        n_pairs = len(label_array)
+        answered = ~np.isnan(label_array)
+        if not np.all(np.isin(label_array[answered], LABEL_VALUES)):
+            bad = np.unique(label_array[answered & ~np.isin(label_array, LABEL_VALUES)])
+            raise ValueError(f"labels must be 0, 0.5, 1 or nan (skipped), got {bad.tolist()}")
+        if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 0:
+            raise ValueError(f"step must be a non-negative integer number of environment steps, got {step!r}")
+        if query_ids is None:
+            ids = self._next_query_id + np.arange(n_pairs, dtype=np.int64)
+        else:
+            ids = np.asarray(query_ids)
+            if ids.shape != (n_pairs,) or not np.issubdtype(ids.dtype, np.integer):
+                raise ValueError(f"query_ids must be ({n_pairs},) integers, one per label, got {ids.dtype} {ids.shape}")
+            ids = ids.astype(np.int64)
+        segments = {
+            "0": self._segment_arrays(first, "first", n_pairs),
+            "1": self._segment_arrays(second, "second", n_pairs),
+        }
+        kept = np.flatnonzero(answered)
+        next_query_id = max(self._next_query_id, int(ids.max()) + 1) if n_pairs else self._next_query_id
+        if len(kept) == 0:
+            self._next_query_id = next_query_id
+            return 0
+
+        records = np.zeros(len(kept), dtype=self._record_dtype)
+        for side in "01":
+            for field in SEGMENT_FIELDS:
+                records[field + side] = segments[side][field][kept]
+        records["label"] = label_array[kept]
+        records["step"] = step
+        records["query_id"] = ids[kept]
+        self._write(b"".join(frame_record(self._npy_header + record.tobytes()) for record in records))
+
+        start, stop = self._size, self._size + len(kept)
+        self._reserve(stop)
+        for side in "01":
+            for field in SEGMENT_FIELDS:
+                self._segments[field + side][start:stop] = segments[side][field][kept]
+        self._labels[start:stop] = label_array[kept]
+        self._steps[start:stop] = step
+        self._query_ids[start:stop] = ids[kept]
+        self._size = stop
+        self._next_query_id = next_query_id
+        return len(kept)
+
+    def _write(self, data: bytes) -> None:
+        with open(self.labels_path, "r+b") as file:
+            length = os.fstat(file.fileno()).st_size
+            if length != self._file_length:
+                raise ValueError(
+                    f"{self.labels_path} is {length} bytes, expected {self._file_length}: it changed since it was opened "
+                    "(another writer, or a failed write); reopen it with PreferenceDataset.open, one writer per dataset"
+                )
+            file.seek(self._file_length)
+            try:
+                file.write(data)
+                file.flush()
+                os.fsync(file.fileno())
+            except BaseException:
+                # Leave no torn record behind this process's back: later appends must follow a valid prefix.
+                file.truncate(self._file_length)
+                raise
+        self._file_length += len(data)
+
+    # ------------------------------------------------------------------ in-memory access
+
+    def __len__(self) -> int:
+        return self._size
+
+    def _view(self, array: np.ndarray) -> np.ndarray:
+        view = array[: self._size]
+        view.flags.writeable = False
+        return view
+
+    @property
+    def observations0(self) -> np.ndarray:
+        """(N, H, obs_dim) float32 states of the first segments."""
+        return self._view(self._segments["observations0"])
+
+    @property
+    def actions0(self) -> np.ndarray:
+        """(N, H, action_dim) float32 actions of the first segments."""
+        return self._view(self._segments["actions0"])
+
+    @property
+    def next_observations0(self) -> np.ndarray:
+        """(N, H, obs_dim) float32 next states of the first segments."""
+        return self._view(self._segments["next_observations0"])
+
+    @property
+    def observations1(self) -> np.ndarray:
+        """(N, H, obs_dim) float32 states of the second segments."""
+        return self._view(self._segments["observations1"])
+
+    @property
+    def actions1(self) -> np.ndarray:
+        """(N, H, action_dim) float32 actions of the second segments."""
+        return self._view(self._segments["actions1"])
+
+    @property
+    def next_observations1(self) -> np.ndarray:
+        """(N, H, obs_dim) float32 next states of the second segments."""
+        return self._view(self._segments["next_observations1"])
+
+    @property
+    def labels(self) -> np.ndarray:
+        """(N,) float32 labels in {0, 0.5, 1} (1 = second segment preferred)."""
+        return self._view(self._labels)
+
+    @property
+    def steps(self) -> np.ndarray:
+        """(N,) int64 environment steps at which the labels were given."""
+        return self._view(self._steps)
+
+    @property
+    def query_ids(self) -> np.ndarray:
+        """(N,) int64 query ids."""
+        return self._view(self._query_ids)
+
+    def __repr__(self) -> str:
+        return (
+            f"PreferenceDataset({str(self.directory)!r}, teacher={self.teacher_name!r}, n={self._size}, "
+            f"obs_dim={self.obs_dim}, action_dim={self.action_dim}, segment_length={self.segment_length})"
+        )

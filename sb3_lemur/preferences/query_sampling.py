@@ -1,0 +1,131 @@
+"""Query samplers: which pairs of segments a teacher is asked about."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+import torch as th
+
+from sb3_lemur.preferences.segments import EpisodeStore, SegmentBatch, sample_segments
+from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
+
+
+class QuerySampler(Protocol):
+    """Chooses ``n_pairs`` segment pairs from the buffer for one teacher."""
+
+    def sample_pairs(
+        self,
+        store: EpisodeStore,
+        n_pairs: int,
+        segment_length: int,
+        rng: np.random.Generator,
+        model: TeacherRewardModel | None = None,
+    ) -> tuple[SegmentBatch, SegmentBatch]: ...
+
+
+class UniformQuerySampler:
+    """Pairs drawn uniformly over all valid segments of the buffer (the paper's default)."""
+
+    def sample_pairs(
+        self,
+        store: EpisodeStore,
+        n_pairs: int,
+        segment_length: int,
+        rng: np.random.Generator,
+        model: TeacherRewardModel | None = None,
+    ) -> tuple[SegmentBatch, SegmentBatch]:
+        """:param store: the replay buffer
+        :param n_pairs: number of queries
+        :param segment_length: H
+        :param rng: the run's generator
+        :param model: unused
+        """
+        both = sample_segments(store, 2 * n_pairs, segment_length, rng)
+        return both[np.arange(n_pairs)], both[np.arange(n_pairs, 2 * n_pairs)]
+
+
+def _model_inputs(batch: SegmentBatch, device: th.device) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    return tuple(
+        th.as_tensor(a, dtype=th.float32, device=device) for a in (batch.observations, batch.actions, batch.next_observations)
+    )  # type: ignore[return-value]
+
+
+def binary_entropy(p: th.Tensor) -> th.Tensor:
+    """Entropy in nats of a Bernoulli(p)."""
+    p = p.clamp(1e-6, 1 - 1e-6)
+    return -(p * p.log() + (1 - p) * (1 - p).log())
+
+
+class EntropyQuerySampler:
+    """Draws ``pool_multiplier`` x more uniform pairs and keeps the ones the teacher's model is least sure about.
+
+    The score is the entropy of the mean predicted preference probability. Its uncertainty comes from the ensemble's
+    members for the ensemble model, and for the weight-conditioned model from ``n_conditionings`` weights drawn from
+    Dirichlet(kappa * anchor): pairs whose preference is close to even, or flips across the anchor's neighbourhood,
+    score highest. Before the first fit (no model) it falls back to uniform pairs.
+
+    :param pool_multiplier: candidate pool size as a multiple of the number of queries (10 in the paper)
+    :param n_conditionings: Dirichlet draws for the weight-conditioned model
+    :param chunk_size: candidate pairs scored per forward pass (bounds memory)
+    """
+
+    def __init__(self, pool_multiplier: int = 10, n_conditionings: int = 8, chunk_size: int = 1024):
+        if pool_multiplier < 1:
+            raise ValueError(f"pool_multiplier must be >= 1, got {pool_multiplier}")
+        self.pool_multiplier = pool_multiplier
+        self.n_conditionings = n_conditionings
+        self.chunk_size = chunk_size
+        self._uniform = UniformQuerySampler()
+
+    def scores(
+        self, model: TeacherRewardModel, first: SegmentBatch, second: SegmentBatch, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Uncertainty score of each pair (higher = asked first).
+
+        :param model: the teacher's reward model
+        :param first: first segments
+        :param second: second segments
+        :param rng: generator for the Dirichlet conditionings
+        """
+        out = []
+        for begin in range(0, len(first), self.chunk_size):
+            part = np.arange(begin, min(begin + self.chunk_size, len(first)))
+            probs = model.preference_probabilities(
+                _model_inputs(first[part], model.device), _model_inputs(second[part], model.device), self.n_conditionings, rng
+            )
+            out.append(binary_entropy(probs.mean(0)).cpu().numpy())
+        return np.concatenate(out)
+
+    def sample_pairs(
+        self,
+        store: EpisodeStore,
+        n_pairs: int,
+        segment_length: int,
+        rng: np.random.Generator,
+        model: TeacherRewardModel | None = None,
+    ) -> tuple[SegmentBatch, SegmentBatch]:
+        """:param store: the replay buffer
+        :param n_pairs: number of queries
+        :param segment_length: H
+        :param rng: the run's generator
+        :param model: the teacher's current reward model (None before the first fit: uniform)
+        """
+        if model is None:
+            return self._uniform.sample_pairs(store, n_pairs, segment_length, rng)
+        first, second = self._uniform.sample_pairs(store, n_pairs * self.pool_multiplier, segment_length, rng)
+        keep = np.argsort(-self.scores(model, first, second, rng), kind="stable")[:n_pairs]
+        return first[keep], second[keep]
+
+
+QUERY_SAMPLERS = {"uniform": UniformQuerySampler, "entropy": EntropyQuerySampler}
+
+
+def make_query_sampler(name: str, **kwargs: object) -> QuerySampler:
+    """Build a sampler by its config name.
+
+    :param name: ``"uniform"`` or ``"entropy"``
+    """
+    if name not in QUERY_SAMPLERS:
+        raise ValueError(f"unknown query sampler {name!r}: use one of {sorted(QUERY_SAMPLERS)}")
+    return QUERY_SAMPLERS[name](**kwargs)  # type: ignore[return-value]

@@ -1,0 +1,71 @@
+"""RewardModelConfig: every choice that defines a teacher's reward model, saved with it."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+MODEL_KINDS = ("weight_conditioned", "ensemble")
+CONDITIONINGS = ("anchor", "member_weight")
+
+
+@dataclass
+class RewardModelConfig:
+    """Hyperparameters of one teacher's reward model (defaults: the paper's Appendix E, MO-Cheetah learning rate).
+
+    :param kind: ``"weight_conditioned"`` (LEMUR: one MLP over (s, a, w) predicting the d native objectives, projected on
+        the teacher's anchor) or ``"ensemble"`` (the ablation: ``ensemble_size`` unconditioned scalar MLPs, PEBBLE-style)
+    :param hidden_sizes: hidden layer widths
+    :param learning_rate: Adam learning rate
+    :param batch_size: queries per gradient step
+    :param kappa: Dirichlet concentration of the training-time conditioning weights, w ~ Dir(kappa * anchor)
+    :param ensemble_size: members of the ``"ensemble"`` kind
+    :param conditioning: what the model is conditioned on when relabelling: ``"anchor"`` (default; the output depends on
+        the transition and model version only, so the buffer caches it) or ``"member_weight"`` (the sampling member's
+        weight mapped to native objectives as sum_j w_j a_j; never cached)
+    :param normalize_inputs: standardise observations and actions with statistics fitted on the labelled segments
+    :param use_next_obs: also feed s_{t+1} to the model (off by default, as in the paper)
+    :param weight_decay: Adam weight decay
+    :param epochs_first: epochs of the first fit
+    :param epochs_update: epochs of each online update
+    """
+
+    kind: str = "weight_conditioned"
+    hidden_sizes: list[int] = field(default_factory=lambda: [256, 256])
+    learning_rate: float = 2.5e-4
+    batch_size: int = 64
+    kappa: float = 30.0
+    ensemble_size: int = 3
+    conditioning: str = "anchor"
+    normalize_inputs: bool = True
+    use_next_obs: bool = False
+    weight_decay: float = 0.0
+    epochs_first: int = 100
+    epochs_update: int = 30
+
+    def __post_init__(self) -> None:
+        if self.kind not in MODEL_KINDS:
+            raise ValueError(f"reward model kind {self.kind!r} is unknown: use one of {list(MODEL_KINDS)}")
+        if self.conditioning not in CONDITIONINGS:
+            raise ValueError(f"conditioning {self.conditioning!r} is unknown: use one of {list(CONDITIONINGS)}")
+        if self.kind == "ensemble" and self.conditioning != "anchor":
+            raise ValueError("the ensemble reward model is unconditioned: set conditioning='anchor'")
+        if self.kappa <= 0 or self.batch_size < 1 or self.learning_rate <= 0:
+            raise ValueError("kappa, batch_size and learning_rate must be positive")
+        self.hidden_sizes = [int(h) for h in self.hidden_sizes]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-dict form (YAML/JSON)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> RewardModelConfig:
+        """Build from a dict, rejecting unknown keys with the list of valid ones.
+
+        :param values: keyword values
+        """
+        valid = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - valid)
+        if unknown:
+            raise ValueError(f"unknown reward model option(s) {unknown}: valid options are {sorted(valid)}")
+        return cls(**values)

@@ -1,0 +1,257 @@
+"""TeacherRewardModel: one teacher's learned utility, weight-conditioned (LEMUR) or an unconditioned ensemble (ablation)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from torch import nn
+
+from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.scalarization import check_weight
+
+MIN_STD = 1e-6
+DIRICHLET_FLOOR = 1e-3  # Dirichlet parameters must be positive; an anchor entry of 0 gets this concentration instead
+
+
+def build_mlp(input_dim: int, hidden_sizes: list[int], output_dim: int) -> nn.Sequential:
+    """A LeakyReLU MLP with a linear output layer.
+
+    :param input_dim: input features
+    :param hidden_sizes: hidden widths
+    :param output_dim: outputs
+    """
+    layers: list[nn.Module] = []
+    width = input_dim
+    for hidden in hidden_sizes:
+        layers += [nn.Linear(width, hidden), nn.LeakyReLU()]
+        width = hidden
+    layers.append(nn.Linear(width, output_dim))
+    return nn.Sequential(*layers)
+
+
+class TeacherRewardModel(nn.Module):
+    """Teacher j's reward model.
+
+    ``"weight_conditioned"``: an MLP f_j(s, a, w) -> R^d predicting the native objective vector; the teacher's utility is
+    ``anchor . f_j(s, a, w)``. During training w ~ Dirichlet(kappa * anchor) per query; when relabelling, w is the anchor
+    (default) or the sampling member's weight mapped to native objectives.
+    ``"ensemble"``: ``ensemble_size`` MLPs over (s, a), each predicting the utility; the utility is their mean.
+
+    Inputs are standardised with statistics (``obs_mean`` ...) that are buffers of the module, so they are saved with it.
+    Discrete actions are one-hot encoded.
+
+    :param obs_dim: observation features
+    :param action_dim: continuous action dimension, or 1 for a discrete action
+    :param anchor: the teacher's anchor on the d-simplex of native objectives
+    :param config: the model's hyperparameters
+    :param n_actions: number of discrete actions, None for continuous actions
+    :param teacher_name: for messages and files
+    """
+
+    obs_mean: th.Tensor
+    obs_std: th.Tensor
+    action_mean: th.Tensor
+    action_std: th.Tensor
+    anchor: th.Tensor
+
+    def __init__(
+        self,
+        obs_dim: int,
+        action_dim: int,
+        anchor: np.ndarray | list[float],
+        config: RewardModelConfig | None = None,
+        n_actions: int | None = None,
+        teacher_name: str = "teacher",
+    ):
+        super().__init__()
+        self.config = config or RewardModelConfig()
+        self.obs_dim = int(obs_dim)
+        self.action_dim = int(action_dim)
+        self.n_actions = None if n_actions is None else int(n_actions)
+        self.teacher_name = teacher_name
+        anchor_array = check_weight(anchor, None, name=f"anchor of teacher {teacher_name!r}")
+        self.native_dim = len(anchor_array)
+        self.register_buffer("anchor", th.as_tensor(anchor_array))
+        action_features = self.n_actions if self.n_actions is not None else self.action_dim
+        self.register_buffer("obs_mean", th.zeros(self.obs_dim))
+        self.register_buffer("obs_std", th.ones(self.obs_dim))
+        self.register_buffer("action_mean", th.zeros(action_features))
+        self.register_buffer("action_std", th.ones(action_features))
+        features = self.obs_dim * (2 if self.config.use_next_obs else 1) + action_features
+        if self.config.kind == "weight_conditioned":
+            self.members = nn.ModuleList([build_mlp(features + self.native_dim, self.config.hidden_sizes, self.native_dim)])
+        else:
+            self.members = nn.ModuleList(
+                [build_mlp(features, self.config.hidden_sizes, 1) for _ in range(self.config.ensemble_size)]
+            )
+
+    @classmethod
+    def from_spaces(
+        cls,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        anchor: np.ndarray | list[float],
+        config: RewardModelConfig | None = None,
+        teacher_name: str = "teacher",
+    ) -> TeacherRewardModel:
+        """Size the model for an env's spaces.
+
+        :param observation_space: a flat Box
+        :param action_space: a Box or a Discrete
+        :param anchor: the teacher's anchor on the native-objective simplex
+        :param config: hyperparameters
+        :param teacher_name: the teacher's name
+        """
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+            raise ValueError(f"reward models need a flat Box observation space, got {observation_space}; flatten it first")
+        if isinstance(action_space, spaces.Discrete):
+            return cls(observation_space.shape[0], 1, anchor, config, n_actions=int(action_space.n), teacher_name=teacher_name)
+        if isinstance(action_space, spaces.Box) and len(action_space.shape) == 1:
+            return cls(observation_space.shape[0], action_space.shape[0], anchor, config, teacher_name=teacher_name)
+        raise ValueError(f"reward models support flat Box or Discrete action spaces, got {action_space}")
+
+    @property
+    def is_weight_conditioned(self) -> bool:
+        """True for LEMUR's weight-conditioned model."""
+        return self.config.kind == "weight_conditioned"
+
+    @property
+    def device(self) -> th.device:
+        """Where the parameters live."""
+        return self.anchor.device
+
+    # ------------------------------------------------------------------ inputs
+    def _action_features(self, actions: th.Tensor) -> th.Tensor:
+        if self.n_actions is None:
+            return actions
+        indices = actions.reshape(actions.shape[:-1]).long() if actions.shape[-1] == 1 else actions.long()
+        return nn.functional.one_hot(indices, self.n_actions).to(th.float32)
+
+    @th.no_grad()
+    def fit_normalizer(self, observations: np.ndarray, actions: np.ndarray) -> None:
+        """Set the input statistics from data (called before each fit on the labelled segments).
+
+        :param observations: (..., obs_dim) states
+        :param actions: (..., action_dim) actions as stored in the buffer
+        """
+        if not self.config.normalize_inputs:
+            return
+        obs = th.as_tensor(observations, dtype=th.float32, device=self.device).reshape(-1, self.obs_dim)
+        act = self._action_features(th.as_tensor(actions, dtype=th.float32, device=self.device).reshape(-1, self.action_dim))
+        self.obs_mean.copy_(obs.mean(0))
+        self.obs_std.copy_(obs.std(0).clamp_min(MIN_STD) if len(obs) > 1 else th.ones_like(self.obs_std))
+        if self.n_actions is None:
+            self.action_mean.copy_(act.mean(0))
+            self.action_std.copy_(act.std(0).clamp_min(MIN_STD) if len(act) > 1 else th.ones_like(self.action_std))
+
+    def features(self, observations: th.Tensor, actions: th.Tensor, next_observations: th.Tensor | None = None) -> th.Tensor:
+        """Normalised model inputs for any leading shape.
+
+        :param observations: (..., obs_dim)
+        :param actions: (..., action_dim)
+        :param next_observations: (..., obs_dim), used only with ``use_next_obs``
+        """
+        observations = observations.to(th.float32)
+        parts = [(observations - self.obs_mean) / self.obs_std]
+        if self.config.use_next_obs:
+            if next_observations is None:
+                raise ValueError("this reward model was built with use_next_obs=True: pass next_observations")
+            parts.append((next_observations.to(th.float32) - self.obs_mean) / self.obs_std)
+        parts.append((self._action_features(actions.to(th.float32)) - self.action_mean) / self.action_std)
+        return th.cat(parts, dim=-1)
+
+    # ------------------------------------------------------------------ outputs
+    def member_utilities(
+        self,
+        observations: th.Tensor,
+        actions: th.Tensor,
+        next_observations: th.Tensor | None = None,
+        conditioning: th.Tensor | None = None,
+    ) -> th.Tensor:
+        """Per-member utilities, shape (K, ...) with K = 1 for the weight-conditioned model.
+
+        :param observations: (..., obs_dim)
+        :param actions: (..., action_dim)
+        :param next_observations: (..., obs_dim) or None
+        :param conditioning: native-objective weights broadcastable to (..., d); defaults to the anchor
+        """
+        x = self.features(observations, actions, next_observations)
+        if not self.is_weight_conditioned:
+            return th.stack([member(x).squeeze(-1) for member in self.members])
+        w = self.anchor if conditioning is None else conditioning
+        w = th.broadcast_to(w.to(x.dtype), (*x.shape[:-1], self.native_dim))
+        objectives = self.members[0](th.cat([x, w], dim=-1))
+        return (objectives @ self.anchor).unsqueeze(0)
+
+    def forward(
+        self,
+        observations: th.Tensor,
+        actions: th.Tensor,
+        next_observations: th.Tensor | None = None,
+        conditioning: th.Tensor | None = None,
+    ) -> th.Tensor:
+        """The teacher's learned utility, shape (...)."""
+        return self.member_utilities(observations, actions, next_observations, conditioning).mean(0)
+
+    def native_objectives(
+        self, observations: th.Tensor, actions: th.Tensor, next_observations: th.Tensor | None = None
+    ) -> th.Tensor:
+        """The weight-conditioned model's prediction of the native objective vector at the anchor, (..., d)."""
+        if not self.is_weight_conditioned:
+            raise ValueError("an ensemble reward model predicts utilities only, not native objectives")
+        x = self.features(observations, actions, next_observations)
+        w = th.broadcast_to(self.anchor, (*x.shape[:-1], self.native_dim))
+        return self.members[0](th.cat([x, w], dim=-1))
+
+    def sample_conditionings(self, n: int, rng: np.random.Generator) -> th.Tensor:
+        """Training-time conditioning weights w ~ Dirichlet(kappa * anchor), shape (n, d).
+
+        :param n: how many
+        :param rng: the run's generator
+        """
+        alpha = np.maximum(self.config.kappa * self.anchor.cpu().numpy().astype(np.float64), DIRICHLET_FLOOR)
+        return th.as_tensor(rng.dirichlet(alpha, size=n), dtype=th.float32, device=self.device)
+
+    def segment_returns(
+        self,
+        observations: th.Tensor,
+        actions: th.Tensor,
+        next_observations: th.Tensor | None = None,
+        conditioning: th.Tensor | None = None,
+    ) -> th.Tensor:
+        """Summed per-member utilities of segments: (K, B) from (B, H, ...) inputs.
+
+        :param conditioning: (B, d) per-segment weights (broadcast over H) or None for the anchor
+        """
+        if conditioning is not None:
+            conditioning = conditioning[:, None, :]
+        return self.member_utilities(observations, actions, next_observations, conditioning).sum(-1)
+
+    @th.no_grad()
+    def preference_probabilities(
+        self,
+        first: tuple[th.Tensor, th.Tensor, th.Tensor],
+        second: tuple[th.Tensor, th.Tensor, th.Tensor],
+        n_conditionings: int,
+        rng: np.random.Generator,
+    ) -> th.Tensor:
+        """P[second preferred] under each source of model uncertainty: (K, B).
+
+        For the ensemble, K is its members; for the weight-conditioned model, K conditionings drawn from
+        Dirichlet(kappa * anchor) (one shared draw per row, so the spread measures how much the preference depends on
+        the weight neighbourhood the model was trained on).
+
+        :param first: (obs, actions, next_obs) of the first segments, (B, H, ...)
+        :param second: the same for the second segments
+        :param n_conditionings: K for the weight-conditioned model
+        :param rng: the run's generator
+        """
+        if not self.is_weight_conditioned:
+            return th.sigmoid(self.segment_returns(*second) - self.segment_returns(*first))
+        batch = first[0].shape[0]
+        rows = []
+        for w in self.sample_conditionings(n_conditionings, rng):
+            cond = w.expand(batch, -1)
+            rows.append(th.sigmoid(self.segment_returns(*second, cond)[0] - self.segment_returns(*first, cond)[0]))
+        return th.stack(rows)

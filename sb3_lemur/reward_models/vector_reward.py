@@ -1,0 +1,196 @@
+"""VectorRewardModel: the m teachers' learned utilities stacked into the vector reward the policies optimise."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch as th
+
+from sb3_lemur.reward_models.base import TransitionReward
+from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
+
+MODEL_FORMAT_VERSION = 1
+
+
+class VectorRewardModel(TransitionReward):
+    """Learned vector reward r_hat(s, a) in R^m, component j = teacher j's learned utility.
+
+    Evaluated in batches on torch tensors (one forward pass per teacher, none per sample). With anchor conditioning
+    (the default) the output depends on the transition and the model version only, so the relabelling buffer caches it;
+    if any teacher's model is conditioned on the member's weight, the buffer passes the weight and does not cache.
+    Call :meth:`bump_version` (done by the trainers' callers) after every update.
+
+    :param models: the teachers' reward models, in teacher order
+    """
+
+    def __init__(self, models: list[TeacherRewardModel]):
+        super().__init__()
+        self.models: list[TeacherRewardModel] = []
+        for model in models:
+            self.add_teacher(model)
+
+    @property
+    def reward_dim(self) -> int:
+        return len(self.models)
+
+    @property
+    def teacher_names(self) -> list[str]:
+        """Teacher names in component order."""
+        return [model.teacher_name for model in self.models]
+
+    @property
+    def anchors(self) -> th.Tensor:
+        """(m, d) anchors of the teachers."""
+        return th.stack([model.anchor for model in self.models])
+
+    @property
+    def depends_on_weight(self) -> bool:  # type: ignore[override]
+        return any(model.config.conditioning == "member_weight" for model in self.models)
+
+    @property
+    def cacheable(self) -> bool:  # type: ignore[override]
+        return not self.depends_on_weight
+
+    def add_teacher(self, model: TeacherRewardModel) -> None:
+        """Append a teacher's model: the vector reward gains a component (cached values become stale).
+
+        :param model: the new teacher's reward model
+        """
+        if model.teacher_name in self.teacher_names:
+            raise ValueError(f"a teacher named {model.teacher_name!r} already has a reward model")
+        if self.models:
+            first = self.models[0]
+            if (model.obs_dim, model.action_dim, model.native_dim) != (first.obs_dim, first.action_dim, first.native_dim):
+                raise ValueError(
+                    f"teacher {model.teacher_name!r}: model shapes (obs {model.obs_dim}, action {model.action_dim}, "
+                    f"objectives {model.native_dim}) differ from the others' ({first.obs_dim}, {first.action_dim}, "
+                    f"{first.native_dim})"
+                )
+        self.models.append(model)
+        self.bump_version()
+
+    def __call__(
+        self,
+        observations: th.Tensor,
+        actions: th.Tensor,
+        next_observations: th.Tensor,
+        native_rewards: th.Tensor | None = None,
+        member_weights: th.Tensor | None = None,
+    ) -> th.Tensor:
+        device = self.models[0].device
+        obs, act, nxt = (x.to(device, th.float32) for x in (observations, actions, next_observations))
+        native_weight = None
+        if member_weights is not None:
+            # A member's weight over teachers maps to native objectives as the mixture of the teachers' anchors.
+            native_weight = member_weights.to(device, th.float32) @ self.anchors
+        columns = []
+        with th.no_grad():
+            for model in self.models:
+                cond = native_weight if model.config.conditioning == "member_weight" else None
+                columns.append(model(obs, act, nxt, cond))
+        return th.stack(columns, dim=-1).to(observations.device)
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, directory: str | os.PathLike) -> None:
+        """Write one ``<teacher>.pt`` per teacher (weights, normaliser statistics, config) and ``vector_reward.json``.
+
+        :param directory: target folder (created if needed); files are replaced atomically
+        """
+        path = Path(directory)
+        path.mkdir(parents=True, exist_ok=True)
+        for model in self.models:
+            save_teacher_model(model, path / f"{model.teacher_name}.pt")
+        index = {"format": MODEL_FORMAT_VERSION, "teachers": self.teacher_names, "version": self.version}
+        _atomic_write_text(path / "vector_reward.json", json.dumps(index, indent=2))
+
+    @classmethod
+    def load(
+        cls, directory: str | os.PathLike, obs_dim: int | None = None, action_dim: int | None = None, device: str = "cpu"
+    ) -> VectorRewardModel:
+        """Load what :meth:`save` wrote, checking shapes against the env when given.
+
+        :param directory: the folder
+        :param obs_dim: the env's observation size, to check against
+        :param action_dim: the env's action size, to check against
+        :param device: where to put the models
+        """
+        path = Path(directory)
+        index_file = path / "vector_reward.json"
+        if not index_file.exists():
+            raise FileNotFoundError(f"{index_file} not found: {path} does not hold a saved VectorRewardModel")
+        index = json.loads(index_file.read_text())
+        models = [load_teacher_model(path / f"{name}.pt", obs_dim, action_dim, device) for name in index["teachers"]]
+        vector_reward = cls(models)
+        vector_reward.version = int(index.get("version", 0)) + 1
+        return vector_reward
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w") as handle:
+        handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def save_teacher_model(model: TeacherRewardModel, path: str | os.PathLike) -> None:
+    """Save one teacher's model with everything needed to rebuild it (atomic replace).
+
+    :param model: the model
+    :param path: a ``.pt`` file
+    """
+    payload = {
+        "format": MODEL_FORMAT_VERSION,
+        "teacher_name": model.teacher_name,
+        "obs_dim": model.obs_dim,
+        "action_dim": model.action_dim,
+        "n_actions": model.n_actions,
+        "anchor": model.anchor.cpu().tolist(),
+        "config": model.config.to_dict(),
+        "state_dict": {k: v.cpu() for k, v in model.state_dict().items()},
+    }
+    target = Path(path)
+    tmp = target.with_suffix(target.suffix + ".tmp")
+    th.save(payload, tmp)
+    os.replace(tmp, target)
+
+
+def load_teacher_model(
+    path: str | os.PathLike, obs_dim: int | None = None, action_dim: int | None = None, device: str = "cpu"
+) -> TeacherRewardModel:
+    """Rebuild a saved teacher model; says which shape does not match the env.
+
+    :param path: the ``.pt`` file
+    :param obs_dim: expected observation size, or None to skip the check
+    :param action_dim: expected action size (1 for discrete), or None
+    :param device: target device
+    """
+    payload = th.load(path, map_location=device, weights_only=False)
+    name = payload["teacher_name"]
+    for label, saved, expected in (
+        ("observation", payload["obs_dim"], obs_dim),
+        ("action", payload["action_dim"], action_dim),
+    ):
+        if expected is not None and saved != expected:
+            raise ValueError(
+                f"reward model of teacher {name!r} in {path} was trained on {label} size {saved}, "
+                f"but the env has {expected}: load it with the env it was trained on"
+            )
+    model = TeacherRewardModel(
+        payload["obs_dim"],
+        payload["action_dim"],
+        np.asarray(payload["anchor"]),
+        RewardModelConfig.from_dict(payload["config"]),
+        n_actions=payload["n_actions"],
+        teacher_name=name,
+    )
+    try:
+        model.load_state_dict(payload["state_dict"])
+    except RuntimeError as error:
+        raise ValueError(f"reward model file {path} does not match its own config: {error}") from None
+    return model.to(device)
