@@ -213,6 +213,11 @@ class RelabelingReplayBuffer(ReplayBuffer):
         if reward_function is None:
             raise RuntimeError("RelabelingReplayBuffer has no reward function: call set_reward_function() first")
         if not self.relabel:
+            # Fixed once computed; transitions stored before any reward function (or before a change of reward_dim
+            # wiped the cache) have no value yet and get the current model's, instead of a silent 0.
+            missing = self.cache_versions[batch_inds, env_inds] < 0
+            if missing.any():
+                self._fill_cache(batch_inds[missing], env_inds[missing])
             return self.to_torch(self.reward_cache[batch_inds, env_inds])
         if reward_function.depends_on_weight or not reward_function.cacheable:
             return self._evaluate(batch_inds, env_inds, member_weight)
@@ -247,8 +252,9 @@ class RelabelingReplayBuffer(ReplayBuffer):
         :param env: VecNormalize env whose observation statistics apply (as SB3)
         """
         upper_bound = self.buffer_size if self.full else self.pos
-        batch_inds = np.random.randint(0, upper_bound, size=batch_size)
-        env_inds = np.random.randint(0, high=self.n_envs, size=(batch_size,))
+        # SB3 buffers draw from the global numpy generator, which set_random_seed seeds: stay compatible.
+        batch_inds = np.random.randint(0, upper_bound, size=batch_size)  # noqa: NPY002
+        env_inds = np.random.randint(0, high=self.n_envs, size=(batch_size,))  # noqa: NPY002
         vector = self.vector_rewards(batch_inds, env_inds, weight)
         if weight is None:
             if vector.shape[1] != 1:

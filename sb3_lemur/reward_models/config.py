@@ -24,7 +24,8 @@ class RewardModelConfig:
         the transition and model version only, so the buffer caches it) or ``"member_weight"`` (the sampling member's
         weight mapped to native objectives as sum_j w_j a_j; never cached)
     :param normalize_inputs: standardise observations and actions with statistics fitted on the labelled segments
-    :param use_next_obs: also feed s_{t+1} to the model (off by default, as in the paper)
+    :param use_next_obs: also feed s_{t+1} to the model (on by default: MuJoCo rewards are functions of (s, a, s'), and
+        it raises held-out Spearman markedly, see README; the paper uses (s, a) only)
     :param weight_decay: Adam weight decay
     :param epochs_first: epochs of the first fit
     :param epochs_update: epochs of each online update
@@ -38,7 +39,7 @@ class RewardModelConfig:
     ensemble_size: int = 3
     conditioning: str = "anchor"
     normalize_inputs: bool = True
-    use_next_obs: bool = False
+    use_next_obs: bool = True
     weight_decay: float = 0.0
     epochs_first: int = 100
     epochs_update: int = 30

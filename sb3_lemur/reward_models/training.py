@@ -88,7 +88,7 @@ class PreferenceTrainer:
         device = self.model.device
         arrays = [data.observations0, data.actions0, data.next_observations0]
         arrays += [data.observations1, data.actions1, data.next_observations1, data.labels]
-        return [th.as_tensor(np.asarray(a), dtype=th.float32, device=device) for a in arrays]
+        return [th.as_tensor(np.array(a, dtype=np.float32), device=device) for a in arrays]
 
     def fit(self, data: PreferenceData, epochs: int) -> FitResult:
         """Train for ``epochs`` passes over all labelled pairs, minibatches of ``config.batch_size``.

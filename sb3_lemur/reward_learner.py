@@ -1,0 +1,207 @@
+"""PreferenceRewardLearner: per-teacher datasets, reward models and trainers, and the vector reward they produce."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+
+from sb3_lemur.preferences.datasets import PreferenceDataset
+from sb3_lemur.preferences.query_sampling import QuerySampler, UniformQuerySampler
+from sb3_lemur.preferences.segments import EpisodeStore
+from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
+from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
+from sb3_lemur.reward_models.training import FitResult, PreferenceData, PreferenceTrainer
+from sb3_lemur.reward_models.vector_reward import VectorRewardModel, load_teacher_model, save_teacher_model
+
+
+@dataclass
+class FeedbackReport:
+    """What one feedback session did for one teacher.
+
+    :param asked: queries asked
+    :param answered: labels stored (skipped queries are not)
+    :param total: labels in the teacher's dataset after the session
+    """
+
+    asked: int
+    answered: int
+    total: int
+
+
+class PreferenceRewardLearner:
+    """Learns one reward model per teacher from that teacher's preferences; exposes them as a :class:`VectorRewardModel`.
+
+    Each teacher has a :class:`PreferenceDataset` under ``data_dir/<teacher name>/`` (labels are on disk as soon as the
+    teacher returns them), a :class:`TeacherRewardModel` and a :class:`PreferenceTrainer`. Teachers may be added at any
+    time (the vector reward gains a component). Reopening a ``data_dir`` reloads the labels already collected.
+
+    :param panel: the teachers, in component order
+    :param observation_space: env observation space (flat Box)
+    :param action_space: env action space (Box or Discrete)
+    :param data_dir: where the preference datasets live
+    :param config: reward-model hyperparameters shared by all teachers
+    :param segment_length: H
+    :param query_sampler: which pairs to ask about (uniform by default)
+    :param seed: seeds model initialisation, minibatch order, Dirichlet draws and query sampling
+    :param device: torch device of the reward models
+    :param max_queries_per_call: ask a teacher at most this many pairs per ``label`` call (each answer batch is on
+        disk before the next is asked); None asks all of a session's queries at once
+    """
+
+    def __init__(
+        self,
+        panel: TeacherPanel,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        data_dir: str | os.PathLike,
+        config: RewardModelConfig | None = None,
+        segment_length: int = 50,
+        query_sampler: QuerySampler | None = None,
+        seed: int = 0,
+        device: str | th.device = "cpu",
+        max_queries_per_call: int | None = None,
+    ):
+        self.panel = TeacherPanel()
+        self.observation_space = observation_space
+        self.action_space = action_space
+        self.data_dir = Path(data_dir)
+        self.config = config or RewardModelConfig()
+        self.segment_length = int(segment_length)
+        self.query_sampler = query_sampler or UniformQuerySampler()
+        self.device = th.device(device)
+        self.max_queries_per_call = max_queries_per_call
+        self.seed = int(seed)
+        self.query_rng = np.random.default_rng(np.random.SeedSequence([self.seed, 0]))
+        self.datasets: dict[str, PreferenceDataset] = {}
+        self.trainers: dict[str, PreferenceTrainer] = {}
+        self.fitted: dict[str, bool] = {}
+        self.vector_reward = VectorRewardModel([])
+        for teacher in panel:
+            self.add_teacher(teacher)
+
+    @property
+    def teacher_names(self) -> list[str]:
+        """Teacher names in component order."""
+        return self.panel.names
+
+    @property
+    def reward_dim(self) -> int:
+        """m, the number of teachers."""
+        return len(self.panel)
+
+    def model(self, name: str) -> TeacherRewardModel:
+        """Teacher ``name``'s reward model."""
+        return self.trainers[name].model
+
+    def add_teacher(self, teacher: Teacher, config: RewardModelConfig | None = None) -> TeacherRewardModel:
+        """Add a teacher (mid-run included): a dataset, a fresh reward model, a trainer; the vector reward grows by one.
+
+        :param teacher: the new teacher
+        :param config: its model's hyperparameters (defaults to the learner's)
+        :return: the teacher's new reward model
+        """
+        index = self.panel.add(teacher)
+        name = teacher.name
+        # Per-teacher generators from the run seed, independent of how many teachers came before in wall-clock order.
+        model_seed, trainer_seed = np.random.SeedSequence([self.seed, 1, index]).generate_state(2)
+        with th.random.fork_rng(devices=[]):
+            th.manual_seed(int(model_seed))
+            model = TeacherRewardModel.from_spaces(
+                self.observation_space, self.action_space, teacher.anchor, config or self.config, teacher_name=name
+            ).to(self.device)
+        model.eval()
+        dataset = PreferenceDataset.open_or_create(
+            self.data_dir / name, name, model.obs_dim, model.action_dim, self.segment_length
+        )
+        self.datasets[name] = dataset
+        self.trainers[name] = PreferenceTrainer(model, np.random.default_rng(int(trainer_seed)))
+        self.fitted[name] = False
+        self.vector_reward.add_teacher(model)
+        return model
+
+    def queries_used(self) -> dict[str, int]:
+        """Labels stored per teacher."""
+        return {name: len(dataset) for name, dataset in self.datasets.items()}
+
+    def collect(
+        self, store: EpisodeStore, n_queries: int, step: int, teachers: list[str] | None = None
+    ) -> dict[str, FeedbackReport]:
+        """One feedback session: ask each teacher ``n_queries`` pairs and store the answers as they arrive.
+
+        :param store: the replay buffer to cut segments from
+        :param n_queries: queries per teacher (M)
+        :param step: the current environment step (teachers' schedules and the datasets record it)
+        :param teachers: names to ask (default: all)
+        """
+        reports = {}
+        for name in teachers or self.teacher_names:
+            teacher = self.panel[name]
+            dataset = self.datasets[name]
+            model = self.model(name) if self.fitted[name] else None
+            first, second = self.query_sampler.sample_pairs(store, n_queries, self.segment_length, self.query_rng, model)
+            chunk = self.max_queries_per_call or n_queries
+            answered = 0
+            for begin in range(0, n_queries, chunk):
+                part = np.arange(begin, min(begin + chunk, n_queries))
+                labels = teacher.label(first[part], second[part], step)
+                answered += dataset.append(first[part], second[part], labels, step)
+            reports[name] = FeedbackReport(asked=n_queries, answered=answered, total=len(dataset))
+        return reports
+
+    def update(self, epochs: int | None = None, teachers: list[str] | None = None) -> dict[str, FitResult]:
+        """Fit each teacher's model on all of its labels; the vector reward's version is bumped (buffer caches go stale).
+
+        :param epochs: epochs per teacher; default ``config.epochs_first`` for a model's first fit, else
+            ``config.epochs_update``
+        :param teachers: names to fit (default: all with labels)
+        """
+        results = {}
+        for name in teachers or self.teacher_names:
+            dataset = self.datasets[name]
+            if len(dataset) == 0:
+                continue
+            trainer = self.trainers[name]
+            n_epochs = epochs or (
+                trainer.model.config.epochs_update if self.fitted[name] else trainer.model.config.epochs_first
+            )
+            results[name] = trainer.fit(PreferenceData.from_dataset(dataset), n_epochs)
+            self.fitted[name] = True
+        if results:
+            self.vector_reward.bump_version()
+        return results
+
+    # ------------------------------------------------------------------ persistence
+    def save_models(self, directory: str | os.PathLike) -> None:
+        """Save every teacher's model and optimiser state under ``directory`` (datasets are already on disk).
+
+        :param directory: target folder
+        """
+        path = Path(directory)
+        path.mkdir(parents=True, exist_ok=True)
+        for name, trainer in self.trainers.items():
+            save_teacher_model(trainer.model, path / f"{name}.pt")
+            tmp = path / f"{name}.optim.pt.tmp"
+            th.save({"optimizer": trainer.optimizer.state_dict(), "fitted": self.fitted[name]}, tmp)
+            os.replace(tmp, path / f"{name}.optim.pt")
+
+    def load_models(self, directory: str | os.PathLike) -> None:
+        """Restore what :meth:`save_models` wrote for the current teachers (shapes are checked against the env).
+
+        :param directory: the folder
+        """
+        path = Path(directory)
+        for name, trainer in self.trainers.items():
+            if not (path / f"{name}.pt").exists():
+                continue
+            saved = load_teacher_model(path / f"{name}.pt", trainer.model.obs_dim, trainer.model.action_dim, str(self.device))
+            trainer.model.load_state_dict(saved.state_dict())
+            state = th.load(path / f"{name}.optim.pt", map_location=self.device, weights_only=False)
+            trainer.optimizer.load_state_dict(state["optimizer"])
+            self.fitted[name] = bool(state["fitted"])
+        self.vector_reward.bump_version()
