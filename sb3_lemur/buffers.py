@@ -148,6 +148,15 @@ class RelabelingReplayBuffer(ReplayBuffer):
             self._current_episode[finished] = self._next_episode_id + np.arange(len(finished))
             self._next_episode_id += len(finished)
 
+    def start_new_episodes(self) -> None:
+        """Close every env column's current episode: the next transitions start new ones.
+
+        Call it when the env is reset mid-episode (a population switching members), so that no segment joins two
+        unrelated pieces of experience.
+        """
+        self._current_episode = self._next_episode_id + np.arange(self.n_envs, dtype=np.int64)
+        self._next_episode_id += self.n_envs
+
     def reset(self) -> None:
         super().reset()
         self.episode_ids.fill(0)

@@ -1,0 +1,412 @@
+"""MORLDPopulation: N SB3 SAC members over one relabelling buffer, trained in turns, with PSA and weight transfer."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_lemur.buffers import RelabelingReplayBuffer
+from sb3_lemur.morld.archive import ParetoArchive
+from sb3_lemur.morld.evaluation import MemberEvaluation, evaluate_member, front_metrics
+from sb3_lemur.morld.members import learner_state, load_learner_state, make_member
+from sb3_lemur.morld.weights import initial_weights, neighborhoods, psa_weight
+from sb3_lemur.metrics.front import non_dominated_mask
+from sb3_lemur.reward_models.base import TransitionReward
+from sb3_lemur.scalarization import check_weight
+
+WEIGHT_ADAPTATIONS = ("psa", None)
+
+
+class _PopulationProgress(BaseCallback):
+    """Advances one progress bar over the whole population's environment steps."""
+
+    def __init__(self, bar: Any) -> None:
+        super().__init__()
+        self.bar = bar
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        return True
+
+
+class MORLDPopulation:
+    """MORL/D (Felten et al., 2024) on Stable-Baselines3: a population of SAC members, one per scalarisation weight.
+
+    Members are genuine SB3 algorithms (``SAC`` for Box actions, :class:`SACDiscrete` for Discrete ones) whose
+    ``replay_buffer`` is a :class:`MemberBufferView` of one shared :class:`RelabelingReplayBuffer`: every member samples
+    the same transitions, relabelled with the current vector reward and scalarised with its own weight. Training goes
+    in turns: the selected member collects and trains for ``exchange_every`` steps (``learn(..., reset_num_timesteps=
+    False)``), then every other member takes ``update_passes`` gradient steps on the shared buffer. After each turn all
+    members are evaluated on a separate env; a Pareto archive keeps the non-dominated ones (policy parameters only),
+    dominated members receive the full learner state of a dominating neighbour (weight transfer), and PSA moves each
+    weight away from its nearest archive point.
+
+    The algorithm's decisions (archive, transfer, PSA) use returns of the *learned* vector reward; ground-truth teacher
+    utilities (``teacher_weights``) are computed for reporting only.
+
+    :param env: training VecEnv of an MO env wrapped in ``LinearReward`` (``sb3_lemur.env_util.make_vec_env``)
+    :param reward_function: the m-dim vector reward (learned models, or the Oracle's ground truth)
+    :param eval_env: a separate, non-vectorised MO env for evaluation (vector rewards)
+    :param pop_size: N
+    :param buffer_size: capacity of the shared buffer (of each member's buffer when ``shared_buffer=False``)
+    :param storage: an existing buffer to share (e.g. the pre-training explorer's); created if None
+    :param exchange_every: environment steps per member turn
+    :param update_passes: gradient steps each non-selected member takes after a turn
+    :param neighborhood_size: neighbours (by weight distance) considered for transfer
+    :param weight_adaptation: ``"psa"`` or None
+    :param delta: PSA step
+    :param transfer: copy learner state from a dominating neighbour into a dominated member
+    :param shared_buffer: False gives each member its own storage (the ablation; pre-filled with a copy of
+        ``storage``'s transitions when one is given)
+    :param relabel: False computes rewards once at insertion (the ablation)
+    :param scalarization: ``"ws"`` or ``"tchebycheff"``
+    :param eval_episodes: deterministic episodes per member evaluation
+    :param gamma: discount of the members and of the discounted figures
+    :param teacher_weights: (m, d) ground-truth teacher weights, for reporting only
+    :param teacher_names: names of the m objectives, for log keys
+    :param ref_point: (m,) hypervolume reference point of the ground-truth teacher returns, for reporting
+    :param member_kwargs: keyword arguments of every member (SB3 SAC hyperparameters)
+    :param seed: run seed; member i is seeded with seed + i
+    :param log_dir: folder of the SB3 loggers (population and ``member_<i>/``); None logs to stdout only if verbose
+    :param log_formats: SB3 logger formats, e.g. ``["stdout", "csv", "tensorboard"]``
+    :param verbose: 0 or 1
+    """
+
+    def __init__(
+        self,
+        env: VecEnv,
+        reward_function: TransitionReward,
+        eval_env: gym.Env,
+        pop_size: int = 6,
+        buffer_size: int = 1_000_000,
+        storage: RelabelingReplayBuffer | None = None,
+        exchange_every: int = 10_000,
+        update_passes: int = 10,
+        neighborhood_size: int = 2,
+        weight_adaptation: str | None = "psa",
+        delta: float = 0.1,
+        transfer: bool = True,
+        shared_buffer: bool = True,
+        relabel: bool = True,
+        scalarization: str = "ws",
+        eval_episodes: int = 1,
+        gamma: float = 0.99,
+        teacher_weights: np.ndarray | None = None,
+        teacher_names: list[str] | None = None,
+        ref_point: np.ndarray | None = None,
+        member_kwargs: dict[str, Any] | None = None,
+        seed: int = 0,
+        log_dir: str | os.PathLike | None = None,
+        log_formats: list[str] | None = None,
+        verbose: int = 0,
+    ):
+        if pop_size < 1:
+            raise ValueError(f"pop_size must be >= 1, got {pop_size}")
+        if weight_adaptation not in WEIGHT_ADAPTATIONS:
+            raise ValueError(f"weight_adaptation {weight_adaptation!r} is unknown: use 'psa' or None")
+        if exchange_every < 1:
+            raise ValueError(f"exchange_every must be >= 1, got {exchange_every}")
+        self.env = env
+        self.eval_env = eval_env
+        self.reward_function = reward_function
+        self.m = reward_function.reward_dim
+        self.pop_size = pop_size
+        self.exchange_every = exchange_every
+        self.update_passes = update_passes
+        self.neighborhood_size = neighborhood_size
+        self.weight_adaptation = weight_adaptation
+        self.delta = delta
+        self.transfer = transfer
+        self.shared_buffer = shared_buffer
+        self.eval_episodes = eval_episodes
+        self.gamma = gamma
+        self.teacher_weights = None if teacher_weights is None else np.asarray(teacher_weights, dtype=np.float32)
+        self.teacher_names = teacher_names or [str(j) for j in range(self.m)]
+        if len(self.teacher_names) != self.m:
+            raise ValueError(f"{len(self.teacher_names)} teacher names for a {self.m}-dim reward: give one name per objective")
+        self.ref_point = None if ref_point is None else np.asarray(ref_point, dtype=np.float64)
+        if self.ref_point is not None and len(self.ref_point) != self.m:
+            raise ValueError(f"ref_point has {len(self.ref_point)} entries, expected {self.m} (one per teacher)")
+        self.seed = seed
+        self.verbose = verbose
+        self.num_timesteps = 0
+        self.current_member = 0
+        self.iteration = 0
+        self.archive = ParetoArchive()
+        self.evaluations: list[MemberEvaluation] = []
+        self.timings = {"train_seconds": 0.0, "eval_seconds": 0.0}
+        self.weights = initial_weights(self.m, pop_size, seed=seed)
+        self.log_dir = None if log_dir is None else Path(log_dir)
+        self.log_formats = log_formats or (["stdout"] if verbose else [])
+        self.logger = self._make_logger(None)
+
+        if storage is None:
+            storage = RelabelingReplayBuffer(
+                buffer_size, env.observation_space, env.action_space, "cpu", env.num_envs,
+                relabel=relabel, scalarization=scalarization,
+            )  # fmt: skip
+        storage.set_reward_function(reward_function)
+        self.storages = [storage] if shared_buffer else [self._copy_storage(storage) for _ in range(pop_size)]
+        kwargs = dict(member_kwargs or {})
+        kwargs.setdefault("gamma", gamma)
+        kwargs.setdefault("learning_starts", 0)
+        self.members: list[BaseAlgorithm] = []
+        for index in range(pop_size):
+            member = make_member(env, buffer_size=1, seed=seed + index, verbose=0, **kwargs)
+            member.replay_buffer = self.storage_of(index).view(self.weights[index])
+            member.set_logger(self._make_logger(f"member_{index}"))
+            self.members.append(member)
+
+    # ------------------------------------------------------------------ structure
+    def _copy_storage(self, storage: RelabelingReplayBuffer) -> RelabelingReplayBuffer:
+        import copy
+
+        clone = copy.deepcopy(storage)  # __getstate__ drops the reward function
+        clone.set_reward_function(self.reward_function)
+        return clone
+
+    def _make_logger(self, name: str | None) -> Logger:
+        if self.log_dir is None:
+            formats = [HumanOutputFormat(sys.stdout)] if self.verbose and name is None else []
+            return Logger(folder=None, output_formats=formats)  # type: ignore[arg-type]
+        folder = self.log_dir if name is None else self.log_dir / name
+        formats = self.log_formats if name is None else [f for f in self.log_formats if f != "stdout"]
+        return configure(str(folder), formats)
+
+    def storage_of(self, index: int) -> RelabelingReplayBuffer:
+        """The buffer storage member ``index`` samples from."""
+        return self.storages[0] if self.shared_buffer else self.storages[index]
+
+    @property
+    def storage(self) -> RelabelingReplayBuffer:
+        """The shared storage (the first one without sharing): queries are cut from it."""
+        return self.storages[0]
+
+    def set_weight(self, index: int, weight: np.ndarray) -> None:
+        """Give member ``index`` a new weight (its buffer view's weight too; no cache is invalidated).
+
+        :param index: member
+        :param weight: (m,) on the simplex
+        """
+        weight = check_weight(weight, self.m, name=f"weight of member {index}")
+        self.weights[index] = weight
+        self.members[index].replay_buffer.weight = weight  # type: ignore[union-attr]
+
+    def set_reward_function(self, reward_function: TransitionReward, weights: np.ndarray | None = None) -> None:
+        """Switch the vector reward (e.g. after a teacher was added and m grew), keeping the members as they are.
+
+        :param reward_function: the new vector reward
+        :param weights: (N, m_new) new member weights; default: evenly spread for the new m
+        """
+        self.reward_function = reward_function
+        self.m = reward_function.reward_dim
+        new_weights = initial_weights(self.m, self.pop_size, self.seed) if weights is None else np.asarray(weights)
+        for storage in self.storages:
+            storage.set_reward_function(reward_function)
+        self.weights = np.zeros((self.pop_size, self.m), dtype=np.float32)
+        for index in range(self.pop_size):
+            self.set_weight(index, new_weights[index])
+        self.archive = ParetoArchive()
+
+    # ------------------------------------------------------------------ training
+    def learn(self, total_timesteps: int, callback: BaseCallback | None = None, progress_bar: bool = False) -> MORLDPopulation:
+        """Train for ``total_timesteps`` more environment steps (over all members).
+
+        :param total_timesteps: environment steps to add
+        :param callback: SB3 callback passed to every member's ``learn``
+        :param progress_bar: show one progress bar for the population (tqdm / rich)
+        """
+        target = self.num_timesteps + int(total_timesteps)
+        bar = None
+        callbacks: list[BaseCallback] = [] if callback is None else [callback]
+        if progress_bar:
+            from tqdm.rich import tqdm
+
+            bar = tqdm(total=int(total_timesteps), desc="MORL/D")
+            callbacks.append(_PopulationProgress(bar))
+        try:
+            while self.num_timesteps < target:
+                if not self.train_turn(min(self.exchange_every, target - self.num_timesteps), CallbackList(callbacks)):
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+        return self
+
+    def train_turn(self, steps: int, callback: BaseCallback | None = None) -> bool:
+        """One MORL/D iteration: the selected member trains, the others update, then evaluate, transfer and adapt.
+
+        :param steps: environment steps of the selected member
+        :param callback: SB3 callback for the member's ``learn``
+        :return: False if a callback asked to stop
+        """
+        index = self.current_member
+        member = self.members[index]
+        start = time.perf_counter()
+        # The shared env is reset for the new member: close the stored episodes so no segment spans the switch.
+        self.storage_of(index).start_new_episodes()
+        member._last_obs = None  # type: ignore[attr-defined]
+        before = member.num_timesteps
+        member.learn(steps, callback=callback, reset_num_timesteps=False, progress_bar=False)
+        collected = member.num_timesteps - before
+        self.num_timesteps += collected
+        for other_index, other in enumerate(self.members):
+            if other_index != index and self.update_passes > 0 and self.storage_of(other_index).size() > 0:
+                other.train(gradient_steps=self.update_passes, batch_size=other.batch_size)  # type: ignore[attr-defined]
+        self.timings["train_seconds"] += time.perf_counter() - start
+        self.evaluate()
+        if self.transfer:
+            self.transfer_weights()
+        if self.weight_adaptation == "psa":
+            self.adapt_weights()
+        self.current_member = (index + 1) % self.pop_size
+        if self.current_member == 0:
+            self.iteration += 1
+        self.log()
+        return collected >= steps
+
+    def evaluate(self) -> list[MemberEvaluation]:
+        """Evaluate every member; offer each to the Pareto archive (on discounted learned returns, as MORL/D)."""
+        start = time.perf_counter()
+        self.evaluations = [
+            evaluate_member(
+                member, self.eval_env, self.reward_function, self.eval_episodes, self.gamma, self.teacher_weights,
+                self.weights[i], seed=self.seed + 10_000 + self.iteration,
+            )
+            for i, member in enumerate(self.members)
+        ]  # fmt: skip
+        for i, (member, evaluation) in enumerate(zip(self.members, self.evaluations)):
+            self.archive.add(evaluation.learned_discounted, member.policy, self.weights[i], i, self.num_timesteps)
+        self.timings["eval_seconds"] += time.perf_counter() - start
+        return self.evaluations
+
+    def learned_front(self) -> np.ndarray:
+        """(N, m) members' discounted learned returns at the last evaluation."""
+        return np.stack([e.learned_discounted for e in self.evaluations])
+
+    def transfer_weights(self) -> list[tuple[int, int]]:
+        """Copy the full learner state of a dominating neighbour into each dominated member (weights stay).
+
+        Sources are snapshotted before any copy, so one round never chains transfers.
+
+        :return: the (source, target) pairs
+        """
+        points = self.learned_front()
+        groups = neighborhoods(self.weights, self.neighborhood_size)
+        pairs = []
+        for target, neighbours in enumerate(groups):
+            dominating = [j for j in neighbours if np.all(points[j] >= points[target]) and np.any(points[j] > points[target])]
+            if dominating:
+                # The neighbour that is best under the target's own weight.
+                best = max(dominating, key=lambda j: float(points[j] @ self.weights[target]))
+                pairs.append((int(best), target))
+        snapshots = {source: learner_state(self.members[source]) for source, _ in pairs}
+        for source, target in pairs:
+            load_learner_state(self.members[target], snapshots[source])
+        return pairs
+
+    def adapt_weights(self) -> None:
+        """PSA: move each member's weight away from its nearest archive point."""
+        archive_points = self.archive.evaluations
+        for index, evaluation in enumerate(self.evaluations):
+            self.set_weight(index, psa_weight(self.weights[index], evaluation.learned_discounted, archive_points, self.delta))
+
+    # ------------------------------------------------------------------ reporting
+    def report(self) -> dict[str, Any]:
+        """The last evaluation as plain numbers: ground-truth front and its metrics (when teacher weights are known)."""
+        out: dict[str, Any] = {"env_steps": self.num_timesteps, "weights": self.weights.tolist()}
+        if not self.evaluations:
+            return out
+        out["learned_front"] = self.learned_front().tolist()
+        if self.teacher_weights is not None:
+            front = np.stack([e.teacher_return for e in self.evaluations])  # type: ignore[misc]
+            discounted = np.stack([e.teacher_discounted for e in self.evaluations])  # type: ignore[misc]
+            out["front"] = front.tolist()
+            out["front_discounted"] = discounted.tolist()
+            out.update(front_metrics(front, self.ref_point))
+            if self.ref_point is not None:
+                out["hypervolume_discounted"] = front_metrics(discounted, self.ref_point)["hypervolume"]
+            out["non_dominated"] = non_dominated_mask(front).tolist()
+        rates = [e.success_rate for e in self.evaluations if e.success_rate is not None]
+        if rates:
+            out["success_rate"] = float(np.mean(rates))
+        return out
+
+    def log(self) -> None:
+        """Record the last evaluation through the SB3 logger and dump it."""
+        logger = self.logger
+        logger.record("population/env_steps", self.num_timesteps)
+        logger.record("population/iteration", self.iteration)
+        logger.record("population/archive_size", len(self.archive))
+        for i, evaluation in enumerate(self.evaluations):
+            for j, name in enumerate(self.teacher_names):
+                logger.record(f"eval/member_{i}/learned_return_{name}", float(evaluation.learned_return[j]))
+                logger.record(f"eval/member_{i}/weight_{name}", float(self.weights[i, j]))
+        report = self.report()
+        if "front" in report:
+            front = np.asarray(report["front"])
+            for j, name in enumerate(self.teacher_names):
+                logger.record(f"validation/gt_teacher_{name}_return", float(front[:, j].max()))
+                logger.record(f"validation/gt_teacher_{name}_return_mean", float(front[:, j].mean()))
+            for key in ("hypervolume", "hypervolume_discounted", "sparsity", "eum", "cardinality", "success_rate"):
+                if key in report:
+                    logger.record(f"validation/{key}", report[key])
+        logger.dump(self.num_timesteps)
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, directory: str | os.PathLike) -> None:
+        """Write the members as SB3 zips (``member_<i>.zip``, no buffer) and ``population.json`` / ``archive.pt``.
+
+        The shared buffer is saved separately (``save_buffer``): it is large and changes every step.
+
+        :param directory: target folder
+        """
+        path = Path(directory)
+        path.mkdir(parents=True, exist_ok=True)
+        for index, member in enumerate(self.members):
+            member.save(path / f"member_{index}.zip")
+        state = {
+            "num_timesteps": self.num_timesteps,
+            "current_member": self.current_member,
+            "iteration": self.iteration,
+            "weights": self.weights.tolist(),
+            "member_timesteps": [int(m.num_timesteps) for m in self.members],
+        }
+        tmp = path / "population.json.tmp"
+        tmp.write_text(json.dumps(state, indent=2))
+        os.replace(tmp, path / "population.json")
+        th.save(self.archive.entries, path / "archive.pt.tmp")
+        os.replace(path / "archive.pt.tmp", path / "archive.pt")
+
+    def load_members(self, directory: str | os.PathLike) -> None:
+        """Restore what :meth:`save` wrote into this (identically configured) population.
+
+        :param directory: the folder
+        """
+        path = Path(directory)
+        state = json.loads((path / "population.json").read_text())
+        for index, member in enumerate(self.members):
+            # SB3's load restores what set_parameters would miss (log_ent_coef, counters); the buffer view is ours.
+            loaded = type(member).load(path / f"member_{index}.zip", env=self.env, device=member.device)
+            loaded.replay_buffer = member.replay_buffer
+            loaded.set_logger(member.logger)
+            self.members[index] = loaded
+        self.num_timesteps = state["num_timesteps"]
+        self.current_member = state["current_member"]
+        self.iteration = state["iteration"]
+        for index, weight in enumerate(state["weights"]):
+            self.set_weight(index, np.asarray(weight))
+        if (path / "archive.pt").exists():
+            self.archive.entries = th.load(path / "archive.pt", weights_only=False)
