@@ -140,8 +140,9 @@ def test_learns_the_relabelled_reward_through_the_relabelling_buffer():
     greedy, _ = model.predict(probe_observations(), deterministic=True)
     assert greedy.shape == (64,)
     assert np.all(greedy == RIGHT_ACTION)
-    probs, _ = model.actor.action_probs(th.as_tensor(probe_observations()))
-    assert probs[:, RIGHT_ACTION].mean() > 0.6
+    with th.no_grad():
+        for q_values in model.critic(th.as_tensor(probe_observations())):
+            assert th.all(q_values.argmax(dim=1) == RIGHT_ACTION)
 
 
 def test_learn_continues_in_chunks_with_learning_starts_counted_once():
@@ -174,8 +175,9 @@ def test_target_entropy_and_ent_coef_settings():
     assert fixed.ent_coef_tensor.item() == pytest.approx(0.05)
     with pytest.raises(ValueError, match="target_entropy_scale"):
         tiny_discrete(target_entropy_scale=1.5)
-    with pytest.raises(ValueError, match="ent_coef"):
-        tiny_discrete(ent_coef="automatic")
+    for malformed in ("automatic", "auto_0", "auto_x", "high"):
+        with pytest.raises(ValueError, match="ent_coef"):
+            tiny_discrete(ent_coef=malformed)
 
 
 def test_net_arch_and_twin_critics_shape():
@@ -316,8 +318,6 @@ def test_learner_state_copies_every_piece(continuous):
     snapshot = learner_state(source)
     assert {"actor", "critic", "critic_target", "log_ent_coef", "actor.optimizer", "critic.optimizer"} <= snapshot.keys()
     assert snapshot["ent_coef_optimizer"]["state"], "the temperature's Adam moments are part of the state"
-    source_tensors = {t.data_ptr() for t in all_tensors(learner_state.__wrapped__(source))} if False else None
-    del source_tensors
     load_learner_state(target, snapshot)
     assert_same_learner_state(learner_state(target), learner_state(source))
     # The optimizers still drive the target's own tensors, not the source's.
@@ -365,3 +365,11 @@ def test_loading_refuses_another_kind_or_temperature_mode():
         load_learner_state(continuous, learner_state(discrete))
     with pytest.raises(ValueError, match="ent_coef"):
         load_learner_state(tiny_discrete(ent_coef=0.1), learner_state(discrete))
+
+
+def test_a_fixed_temperature_is_copied_too():
+    source, target = tiny_discrete(ent_coef=0.2), tiny_discrete(ent_coef=0.05, seed=1)
+    load_learner_state(target, learner_state(source))
+    assert target.ent_coef_tensor.item() == pytest.approx(0.2)
+    assert target.ent_coef_optimizer is None
+    assert_same_learner_state(learner_state(target), learner_state(source))

@@ -7,7 +7,9 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.policies import BasePolicy
 
 from sb3_lemur.metrics.front import cardinality, discounted_return, expected_utility, hypervolume, pareto_front, sparsity
 from sb3_lemur.reward_models.base import TransitionReward
@@ -53,14 +55,36 @@ class MemberEvaluation:
     episodes: list[Episode] = field(default_factory=list, repr=False)
 
 
+def greedy_action(policy: BasePolicy, obs: np.ndarray) -> np.ndarray:
+    """``policy.predict(obs, deterministic=True)`` for one observation, without its per-call mode switching.
+
+    The caller puts the policy in eval mode once (``set_training_mode(False)``); this saves about half of the cost of
+    an evaluation step for small networks.
+
+    :param policy: an SB3 policy in eval mode
+    :param obs: one observation
+    """
+    with th.no_grad():
+        obs_tensor, _ = policy.obs_to_tensor(obs)
+        action = policy._predict(obs_tensor, deterministic=True).cpu().numpy()
+    space = policy.action_space
+    if isinstance(space, spaces.Box):
+        action = action.reshape((-1, *space.shape))
+        action = policy.unscale_action(action) if policy.squash_output else np.clip(action, space.low, space.high)
+        return action[0]
+    return action.reshape(-1)[0]
+
+
 def run_episodes(model: BaseAlgorithm, env: gym.Env, n_episodes: int, seed: int | None = None) -> list[Episode]:
     """Roll out deterministic episodes of an SB3 model on a (non-vectorised) MO env.
 
-    :param model: SB3 algorithm with ``predict``
+    :param model: SB3 algorithm
     :param env: an MO-Gymnasium env returning vector rewards (no LinearReward)
     :param n_episodes: how many
     :param seed: seed of the first reset (then consecutive)
     """
+    policy = model.policy
+    policy.set_training_mode(False)
     episodes = []
     for index in range(n_episodes):
         obs, _ = env.reset(seed=None if seed is None else seed + index)
@@ -68,7 +92,7 @@ def run_episodes(model: BaseAlgorithm, env: gym.Env, n_episodes: int, seed: int 
         success: bool | None = None
         done = False
         while not done:
-            action, _ = model.predict(obs, deterministic=True)
+            action = greedy_action(policy, obs)
             next_obs, reward, terminated, truncated, info = env.step(action)
             observations.append(np.asarray(obs, dtype=np.float32))
             actions.append(np.asarray(action, dtype=np.float32).reshape(-1))

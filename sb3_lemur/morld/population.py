@@ -18,11 +18,11 @@ from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_lemur.buffers import RelabelingReplayBuffer
+from sb3_lemur.metrics.front import non_dominated_mask
 from sb3_lemur.morld.archive import ParetoArchive
 from sb3_lemur.morld.evaluation import MemberEvaluation, evaluate_member, front_metrics
 from sb3_lemur.morld.members import learner_state, load_learner_state, make_member
 from sb3_lemur.morld.weights import initial_weights, neighborhoods, psa_weight
-from sb3_lemur.metrics.front import non_dominated_mask
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.scalarization import check_weight
 
@@ -77,7 +77,8 @@ class MORLDPopulation:
     :param teacher_weights: (m, d) ground-truth teacher weights, for reporting only
     :param teacher_names: names of the m objectives, for log keys
     :param ref_point: (m,) hypervolume reference point of the ground-truth teacher returns, for reporting
-    :param member_kwargs: keyword arguments of every member (SB3 SAC hyperparameters)
+    :param member_kwargs: keyword arguments of every member (SB3 SAC hyperparameters); ``learning_starts`` counts
+        transitions in the member's buffer (the shared one), not the member's own steps as in SB3
     :param seed: run seed; member i is seeded with seed + i
     :param log_dir: folder of the SB3 loggers (population and ``member_<i>/``); None logs to stdout only if verbose
     :param log_formats: SB3 logger formats, e.g. ``["stdout", "csv", "tensorboard"]``
@@ -161,10 +162,13 @@ class MORLDPopulation:
         self.storages = [storage] if shared_buffer else [self._copy_storage(storage) for _ in range(pop_size)]
         kwargs = dict(member_kwargs or {})
         kwargs.setdefault("gamma", gamma)
-        kwargs.setdefault("learning_starts", 0)
+        # SB3 counts learning_starts in a member's own steps; here it counts transitions in the shared buffer.
+        self.learning_starts = int(kwargs.pop("learning_starts", 0))
         self.members: list[BaseAlgorithm] = []
         for index in range(pop_size):
-            member = make_member(env, buffer_size=1, seed=seed + index, verbose=0, **kwargs)
+            member = make_member(
+                env, buffer_size=1, seed=seed + index, verbose=0, learning_starts=self.learning_starts, **kwargs
+            )
             member.replay_buffer = self.storage_of(index).view(self.weights[index])
             member.set_logger(self._make_logger(f"member_{index}"))
             self.members.append(member)
@@ -259,11 +263,13 @@ class MORLDPopulation:
         self.storage_of(index).start_new_episodes()
         member._last_obs = None  # type: ignore[attr-defined]
         before = member.num_timesteps
+        member.learning_starts = max(0, before + self.learning_starts - self.storage_of(index).size())
         member.learn(steps, callback=callback, reset_num_timesteps=False, progress_bar=False)
         collected = member.num_timesteps - before
         self.num_timesteps += collected
         for other_index, other in enumerate(self.members):
-            if other_index != index and self.update_passes > 0 and self.storage_of(other_index).size() > 0:
+            ready = self.storage_of(other_index).size() >= max(1, self.learning_starts)
+            if other_index != index and self.update_passes > 0 and ready:
                 other.train(gradient_steps=self.update_passes, batch_size=other.batch_size)  # type: ignore[attr-defined]
         self.timings["train_seconds"] += time.perf_counter() - start
         self.evaluate()

@@ -31,6 +31,21 @@ from torch.nn import functional as F
 SelfSACDiscrete = TypeVar("SelfSACDiscrete", bound="SACDiscrete")
 
 
+def _initial_ent_coef(ent_coef: str) -> float:
+    """The initial temperature of a learned ``ent_coef``: 1.0 for ``"auto"``, x for ``"auto_x"`` (x > 0)."""
+    if ent_coef == "auto":
+        return 1.0
+    try:
+        prefix, value = ent_coef.split("_")
+        init_value = float(value)
+    except ValueError:
+        init_value = -1.0
+        prefix = ""
+    if prefix != "auto" or init_value <= 0.0:
+        raise ValueError(f"ent_coef must be 'auto', 'auto_<initial value > 0>' or a float, got {ent_coef!r}")
+    return init_value
+
+
 class DiscreteActor(BasePolicy):
     """Actor of discrete SAC: an MLP that maps features to the logits of a categorical distribution over actions.
 
@@ -421,11 +436,7 @@ class SACDiscrete(OffPolicyAlgorithm):
                 raise ValueError(f"target_entropy must be 'auto' or a float, got {self.target_entropy!r}") from None
 
         if isinstance(self.ent_coef, str) and self.ent_coef.startswith("auto"):
-            init_value = 1.0
-            if "_" in self.ent_coef:
-                init_value = float(self.ent_coef.split("_")[1])
-                if init_value <= 0.0:
-                    raise ValueError(f"ent_coef={self.ent_coef!r}: the initial value after 'auto_' must be > 0")
+            init_value = _initial_ent_coef(self.ent_coef)
             # The log is optimised (as in SB3's SAC) so that the coefficient stays positive.
             self.log_ent_coef = th.log(th.ones(1, device=self.device) * init_value).requires_grad_(True)
             self.ent_coef_optimizer = th.optim.Adam([self.log_ent_coef], lr=self.lr_schedule(1))

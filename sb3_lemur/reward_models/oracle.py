@@ -46,6 +46,7 @@ class GroundTruthTeacherReward(TransitionReward):
             )
         if native_rewards.shape[-1] != self.teacher_weights.shape[1]:
             raise ValueError(
-                f"native rewards have {native_rewards.shape[-1]} objectives, the teacher weights {self.teacher_weights.shape[1]}"
+                f"native rewards have {native_rewards.shape[-1]} objectives, "
+                f"the teacher weights {self.teacher_weights.shape[1]}"
             )
         return native_rewards.to(th.float32) @ self._matrix.to(native_rewards.device).T
