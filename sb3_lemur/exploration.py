@@ -13,6 +13,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.env_util import make_vec_env
+from sb3_lemur.morld.members import make_member
 from sb3_lemur.reward_models.base import TransitionReward
 
 DEFAULT_K = 5
@@ -236,9 +237,10 @@ def make_explorer(
         env = make_vec_env(env, n_envs=1, seed=seed)
     sac_kwargs.setdefault("batch_size", EXPLORER_BATCH_SIZE)
     sac_kwargs.setdefault("learning_rate", EXPLORER_LEARNING_RATE)
-    explorer = SAC(
-        policy,
+    # SB3's SAC for Box actions, SACDiscrete for Discrete ones (MO-LunarLander).
+    explorer = make_member(
         env,
+        policy,
         buffer_size=buffer_size,
         replay_buffer_class=RelabelingReplayBuffer,
         replay_buffer_kwargs=dict(buffer_kwargs, weight=[1.0]),

@@ -125,6 +125,10 @@ class PreferenceRewardLearner:
         self.vector_reward.add_teacher(model)
         return model
 
+    def rng_states(self) -> dict[str, dict]:
+        """Bit-generator states of the per-teacher trainers (for checkpoints)."""
+        return {name: trainer.rng.bit_generator.state for name, trainer in self.trainers.items()}
+
     def queries_used(self) -> dict[str, int]:
         """Labels stored per teacher."""
         return {name: len(dataset) for name, dataset in self.datasets.items()}

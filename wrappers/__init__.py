@@ -1,6 +1,14 @@
 """Gymnasium wrappers: the learned vector reward and the teachers' ground-truth utilities."""
 
 from wrappers.learned_reward import NATIVE_REWARD_KEY, LearnedVectorReward, native_reward_space
+from wrappers.metaworld import MOMetaWorld, make_mo_metaworld
 from wrappers.teacher_utilities import TeacherUtilities
 
-__all__ = ["NATIVE_REWARD_KEY", "LearnedVectorReward", "TeacherUtilities", "native_reward_space"]
+__all__ = [
+    "NATIVE_REWARD_KEY",
+    "LearnedVectorReward",
+    "MOMetaWorld",
+    "TeacherUtilities",
+    "make_mo_metaworld",
+    "native_reward_space",
+]

@@ -93,13 +93,20 @@ def make_member(
     :param policy: the policy alias, as SB3 (``"MlpPolicy"``)
     :param member_class: force a class (e.g. ``SAC``); None picks by action space
     :param target_entropy_scale: see above; cannot be combined with an explicit ``target_entropy``
-    :param sac_kwargs: the remaining SAC constructor arguments (``learning_rate``, ``replay_buffer_class``, ...)
+    :param sac_kwargs: the remaining SAC constructor arguments (``learning_rate``, ``replay_buffer_class``, ...);
+        ``critic_learning_rate`` picks :class:`TwoRateSAC` (a ``SAC`` subclass) for Box actions
     :raises ValueError: for an action space no member supports, or ``SAC`` forced on a Discrete space
     """
     forced_sac = member_class is not None and issubclass(member_class, SAC)
     space = check_sac_action_space(env, allow_discrete=not forced_sac)
+    critic_learning_rate = sac_kwargs.pop("critic_learning_rate", None)
     if member_class is None:
         member_class = SACDiscrete if isinstance(space, spaces.Discrete) else SAC
+    if critic_learning_rate is not None:
+        if not issubclass(member_class, SAC):
+            raise ValueError("critic_learning_rate is supported for continuous-action (SAC) members only")
+        member_class = TwoRateSAC
+        sac_kwargs["critic_learning_rate"] = critic_learning_rate
     if target_entropy_scale is not None:
         if sac_kwargs.get("target_entropy", "auto") != "auto":
             raise ValueError("give either target_entropy or target_entropy_scale, not both")
@@ -170,3 +177,23 @@ def load_learner_state(model: OffPolicyAlgorithm, state: dict[str, Any]) -> None
         optimizer = _resolve(model, path)
         if optimizer is not None and state[path] is not None:
             optimizer.load_state_dict(copy.deepcopy(state[path]))
+
+
+class TwoRateSAC(SAC):
+    """SB3 ``SAC`` with a separate critic (Q) learning rate, as the paper's tables give one for the policy and one for Q.
+
+    ``learning_rate`` drives the actor and the entropy coefficient, ``critic_learning_rate`` the critics; without it,
+    this is plain SAC.
+
+    :param critic_learning_rate: constant Q learning rate, or None to use ``learning_rate``
+    """
+
+    def __init__(self, *args: Any, critic_learning_rate: float | None = None, **kwargs: Any):
+        self.critic_learning_rate = critic_learning_rate
+        super().__init__(*args, **kwargs)
+
+    def _update_learning_rate(self, optimizers: Any) -> None:
+        super()._update_learning_rate(optimizers)
+        if self.critic_learning_rate is not None:
+            for group in self.critic.optimizer.param_groups:
+                group["lr"] = self.critic_learning_rate

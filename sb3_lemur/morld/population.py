@@ -6,6 +6,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -146,6 +147,7 @@ class MORLDPopulation:
         self.current_member = 0
         self.iteration = 0
         self.archive = ParetoArchive()
+        self.on_log: Callable[[Logger], None] | None = None  # adds keys to each evaluation's log record
         self.evaluations: list[MemberEvaluation] = []
         self.timings = {"train_seconds": 0.0, "eval_seconds": 0.0}
         self.weights = initial_weights(self.m, pop_size, seed=seed)
@@ -369,6 +371,8 @@ class MORLDPopulation:
             for key in ("hypervolume", "hypervolume_discounted", "sparsity", "eum", "cardinality", "success_rate"):
                 if key in report:
                     logger.record(f"validation/{key}", report[key])
+        if self.on_log is not None:
+            self.on_log(logger)
         logger.dump(self.num_timesteps)
 
     # ------------------------------------------------------------------ persistence

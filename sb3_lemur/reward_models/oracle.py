@@ -50,3 +50,16 @@ class GroundTruthTeacherReward(TransitionReward):
                 f"the teacher weights {self.teacher_weights.shape[1]}"
             )
         return native_rewards.to(th.float32) @ self._matrix.to(native_rewards.device).T
+
+    def set_teacher_weights(self, teacher_weights: np.ndarray | list[list[float]]) -> None:
+        """Follow the teachers' current ground truth (a non-stationary teacher, a teacher that joined); cached values
+        become stale.
+
+        :param teacher_weights: (m, d)
+        """
+        rows = np.atleast_2d(np.asarray(teacher_weights, dtype=np.float64))
+        self.teacher_weights = np.stack(
+            [check_weight(row, rows.shape[1], name=f"teacher weight {i}") for i, row in enumerate(rows)]
+        )
+        self._matrix = th.as_tensor(self.teacher_weights, dtype=th.float32)
+        self.bump_version()

@@ -1,0 +1,284 @@
+"""Experiment configuration: rl-zoo-style YAML files keyed by env id, validated into typed sections."""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.scalarization import check_weight
+
+ZOO_CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
+# The Oracle is LEMUR's pipeline on ground-truth utilities: it reads LEMUR's file, so both always share hyperparameters.
+SHARED_CONFIG_FILES = {"oracle": "lemur"}
+
+
+class ConfigError(ValueError):
+    """A user mistake in a config file, an override or a CLI argument; the message names the key and the fix."""
+
+
+@dataclass
+class TeacherConfig:
+    """One teacher.
+
+    :param name: unique name (names its dataset, model and log keys)
+    :param weights: ground-truth weights of a scripted teacher over the native objectives (its anchor)
+    :param preset: B-Pref preset (oracle, stoc, mistake, skip, myopic, equal)
+    :param eps: mistake probability, overrides the preset's
+    :param start_step: env step (of the MORL stage) at which the teacher joins; 0 = from the start
+    :param schedule: ``[[step, weights], ...]`` later changes of the ground-truth weights (non-stationary teacher)
+    :param scale: typical |segment utility| for the skip / equal thresholds of the presets
+    """
+
+    name: str
+    weights: list[float]
+    preset: str = "oracle"
+    eps: float | None = None
+    start_step: int = 0
+    schedule: list[list[Any]] = field(default_factory=list)
+    scale: float = 1.0
+
+
+@dataclass
+class PopulationConfig:
+    """MORL/D settings (see :class:`~sb3_lemur.morld.population.MORLDPopulation`)."""
+
+    pop_size: int = 6
+    exchange_every: int = 10_000
+    update_passes: int = 10
+    neighborhood_size: int = 2
+    weight_adaptation: str | None = "psa"
+    delta: float = 0.1
+    transfer: bool = True
+    shared_buffer: bool = True
+    relabel: bool = True
+    scalarization: str = "ws"
+
+
+@dataclass
+class MemberConfig:
+    """Hyperparameters of every SAC member (SB3 names; ``critic_learning_rate`` sets the Q learning rate apart)."""
+
+    learning_rate: float = 3e-4
+    critic_learning_rate: float | None = None
+    batch_size: int = 256
+    gamma: float = 0.99
+    tau: float = 0.005
+    learning_starts: int = 0
+    train_freq: int = 1
+    gradient_steps: int = 1
+    target_entropy_scale: float | None = None
+    net_arch: list[int] = field(default_factory=lambda: [256, 256])
+
+
+@dataclass
+class ExplorerConfig:
+    """The k-NN state-entropy pre-training explorer (an SB3 SAC)."""
+
+    learning_rate: float = 3e-4
+    batch_size: int = 128
+    learning_starts: int = 1000
+    k: int = 5
+    log_distance: bool = False
+    max_reference: int = 10_000
+    net_arch: list[int] = field(default_factory=lambda: [256, 256])
+
+
+@dataclass
+class LemurConfig:
+    """A whole run.
+
+    :param n_timesteps: environment steps of the MORL stage (over all members)
+    :param explorer_steps: pre-training steps (0 disables pre-training: the ablation)
+    :param buffer_size: shared replay buffer capacity
+    :param segment_length: H
+    :param queries_per_session: M, queries per teacher per feedback session
+    :param total_queries: query budget per teacher (sessions stop when it is spent)
+    :param feedback_interval: MORL steps between feedback sessions (a session starts at the first member-turn boundary
+        after the interval)
+    :param query_sampler: ``uniform`` or ``entropy``
+    :param relabel_all: recompute the whole buffer's cache after each reward update (otherwise lazily at sample time)
+    :param eval_episodes: deterministic evaluation episodes per member
+    :param checkpoint_freq: MORL steps between checkpoints (0: only at stage ends)
+    :param ref_point: hypervolume reference point in teacher-utility space, one entry per teacher (all teachers,
+        including those that join later)
+    :param n_envs: parallel training envs
+    :param env_kwargs: env constructor arguments
+    :param device: torch device
+    """
+
+    n_timesteps: int = 750_000
+    explorer_steps: int = 100_000
+    buffer_size: int = 1_000_000
+    segment_length: int = 50
+    queries_per_session: int = 300
+    total_queries: int = 5_200
+    feedback_interval: int = 50_000
+    query_sampler: str = "uniform"
+    relabel_all: bool = False
+    eval_episodes: int = 1
+    checkpoint_freq: int = 50_000
+    ref_point: list[float] | None = None
+    n_envs: int = 1
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    device: str = "auto"
+    teachers: list[TeacherConfig] = field(default_factory=list)
+    reward_model: RewardModelConfig = field(default_factory=RewardModelConfig)
+    population: PopulationConfig = field(default_factory=PopulationConfig)
+    member: MemberConfig = field(default_factory=MemberConfig)
+    explorer: ExplorerConfig = field(default_factory=ExplorerConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict (what ``config.yml`` holds)."""
+        return asdict(self)
+
+
+_SECTIONS = {
+    "reward_model": RewardModelConfig,
+    "population": PopulationConfig,
+    "member": MemberConfig,
+    "explorer": ExplorerConfig,
+}
+_INT_KEYS = {"n_timesteps", "explorer_steps", "buffer_size", "feedback_interval", "checkpoint_freq", "total_queries"}
+
+
+def _check_keys(values: dict[str, Any], cls: type, where: str) -> None:
+    valid = {f.name for f in fields(cls)}
+    unknown = sorted(set(values) - valid)
+    if unknown:
+        raise ConfigError(f"unknown key {unknown[0]!r} in {where}: valid keys are {', '.join(sorted(valid))}")
+
+
+def _build(cls: type, values: dict[str, Any], where: str) -> Any:
+    if not isinstance(values, dict):
+        raise ConfigError(f"{where} must be a mapping of keys to values, got {values!r}")
+    _check_keys(values, cls, where)
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"{where}: {error}") from None
+
+
+def parse_config(values: dict[str, Any], where: str = "config") -> LemurConfig:
+    """Validate a nested dict into a :class:`LemurConfig`.
+
+    :param values: the env's block (after YAML anchors and overrides)
+    :param where: how messages name the source (file and env)
+    :raises ConfigError: for unknown keys, wrong types, teacher weights of the wrong length or off the simplex, a
+        reference point of the wrong dimension
+    """
+    values = copy.deepcopy(values)
+    _check_keys(values, LemurConfig, where)
+    for key in _INT_KEYS & set(values):
+        values[key] = int(values[key])
+    for name, cls in _SECTIONS.items():
+        values[name] = _build(cls, values.get(name, {}) or {}, f"{where} [{name}]")
+    teachers = values.get("teachers") or []
+    if not isinstance(teachers, list) or not teachers:
+        raise ConfigError(f"{where}: 'teachers' must be a non-empty list of {{name, weights}} entries")
+    values["teachers"] = [_build(TeacherConfig, t, f"{where} [teachers[{i}]]") for i, t in enumerate(teachers)]
+    config = _build(LemurConfig, values, where)
+    _validate(config, where)
+    return config
+
+
+def _validate(config: LemurConfig, where: str) -> None:
+    names = [t.name for t in config.teachers]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{where}: teacher names must be unique, got {names}")
+    dims = {len(t.weights) for t in config.teachers}
+    if len(dims) != 1:
+        raise ConfigError(f"{where}: every teacher needs the same number of weights (one per native objective), got {dims}")
+    for teacher in config.teachers:
+        try:
+            check_weight(teacher.weights, None, name=f"teacher {teacher.name!r} weights")
+            for entry in teacher.schedule:
+                if not (isinstance(entry, list | tuple) and len(entry) == 2):
+                    raise ValueError(f"teacher {teacher.name!r} schedule entries must be [step, weights], got {entry!r}")
+                check_weight(entry[1], len(teacher.weights), name=f"teacher {teacher.name!r} scheduled weights")
+        except ValueError as error:
+            raise ConfigError(f"{where}: {error}") from None
+    if not any(t.start_step == 0 for t in config.teachers):
+        raise ConfigError(f"{where}: at least one teacher must start at step 0")
+    if config.ref_point is not None and len(config.ref_point) != len(config.teachers):
+        raise ConfigError(
+            f"{where}: ref_point has {len(config.ref_point)} entries but there are {len(config.teachers)} teachers: "
+            "give one hypervolume reference value per teacher"
+        )
+    if config.query_sampler not in ("uniform", "entropy"):
+        raise ConfigError(f"{where}: query_sampler {config.query_sampler!r} is unknown: use 'uniform' or 'entropy'")
+    if config.population.weight_adaptation not in ("psa", None):
+        raise ConfigError(f"{where}: population.weight_adaptation must be 'psa' or null")
+    if config.population.scalarization not in ("ws", "tchebycheff"):
+        raise ConfigError(f"{where}: population.scalarization must be 'ws' or 'tchebycheff'")
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``key:value`` (rl-zoo's ``-params``), dotted keys for sections: ``population.pop_size:4``.
+
+    :param text: the override
+    """
+    if ":" not in text:
+        raise ConfigError(f"override {text!r} must look like key:value (e.g. population.pop_size:4)")
+    key, raw = text.split(":", 1)
+    return key.split("."), yaml.safe_load(raw)
+
+
+def apply_overrides(values: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply ``key:value`` overrides to a config dict (unknown keys are caught later by :func:`parse_config`).
+
+    :param values: the env's block
+    :param overrides: the ``-params`` list
+    """
+    values = copy.deepcopy(values)
+    for text in overrides:
+        path, value = parse_override(text)
+        target = values
+        for part in path[:-1]:
+            target = target.setdefault(part, {})
+            if not isinstance(target, dict):
+                raise ConfigError(f"override {text!r}: {part!r} is not a section")
+        target[path[-1]] = value
+    return values
+
+
+def load_zoo_config(algo: str, env_id: str, path: str | Path | None = None, overrides: list[str] | None = None) -> LemurConfig:
+    """Read ``zoo_configs/<algo>.yml`` (or ``path``), take the env's block, apply overrides, validate.
+
+    :param algo: algorithm name (the file name)
+    :param env_id: the env block to use
+    :param path: explicit config file (rl-zoo's ``-conf``)
+    :param overrides: ``key:value`` overrides
+    """
+    file = Path(path) if path is not None else ZOO_CONFIG_DIR / f"{SHARED_CONFIG_FILES.get(algo, algo)}.yml"
+    if not file.exists():
+        raise ConfigError(f"config file {file} not found: pass -conf FILE or use one of {available_algos()}")
+    with open(file) as handle:
+        data = yaml.load(handle, Loader=yaml.FullLoader) or {}
+    if env_id not in data:
+        envs = sorted(k for k in data if k != "default")
+        raise ConfigError(f"{file} has no block for env {env_id!r}: configured envs are {', '.join(envs)}")
+    values = apply_overrides(data[env_id] or {}, overrides or [])
+    return parse_config(values, where=f"{file.name} [{env_id}]")
+
+
+def available_algos() -> list[str]:
+    """Algorithms with a shipped zoo config."""
+    return sorted({p.stem for p in ZOO_CONFIG_DIR.glob("*.yml")} | set(SHARED_CONFIG_FILES))
+
+
+def configured_envs(algo: str) -> list[str]:
+    """Env ids configured in ``zoo_configs/<algo>.yml``."""
+    with open(ZOO_CONFIG_DIR / f"{SHARED_CONFIG_FILES.get(algo, algo)}.yml") as handle:
+        data = yaml.load(handle, Loader=yaml.FullLoader) or {}
+    return sorted(k for k in data if k != "default")
+
+
+def teacher_matrix(config: LemurConfig) -> np.ndarray:
+    """(m, d) initial ground-truth weights of all configured teachers."""
+    return np.asarray([t.weights for t in config.teachers], dtype=np.float32)

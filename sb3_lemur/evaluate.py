@@ -1,0 +1,47 @@
+"""Re-evaluate a run's saved members: ``python -m sb3_lemur.evaluate RUN_DIR [--episodes N]``.
+
+Loads the last checkpoint, runs every member for N deterministic episodes on a fresh env, prints the ground-truth
+teacher returns per member and the front metrics, and writes ``RUN_DIR/evaluation.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from sb3_lemur.config import ConfigError
+from sb3_lemur.lemur import LEMUR
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(prog="python -m sb3_lemur.evaluate", description=__doc__.split("\n")[0])
+    parser.add_argument("run_dir")
+    parser.add_argument("--episodes", type=int, default=5, help="deterministic episodes per member")
+    args = parser.parse_args(argv)
+    try:
+        lemur = LEMUR.load(args.run_dir, log_formats=["csv"], verbose=0)
+    except (ConfigError, ValueError, FileNotFoundError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+    if lemur.population is None:
+        print(f"error: {args.run_dir} stopped during pre-training: it has no population to evaluate yet", file=sys.stderr)
+        raise SystemExit(2)
+    lemur.population.eval_episodes = args.episodes
+    lemur.population.evaluate()
+    results = lemur.results()
+    results["eval_episodes"] = args.episodes
+    for member in lemur.pareto_front():
+        print(f"member {member['member']} weight {[round(w, 3) for w in member['weight']]}: teacher returns "
+              f"{[round(r, 2) for r in member['teacher_return'] or []]}")  # fmt: skip
+    print(f"hypervolume {results['hypervolume']}, sparsity {results['sparsity']}, eum {results['eum']}")
+    path = Path(args.run_dir) / "evaluation.json"
+    path.write_text(json.dumps(results, indent=2))
+    print(f"written: {path}")
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,541 @@
+"""LEMUR (the paper's Algorithm 1): explore, then alternate feedback sessions and MORL/D training on learned rewards."""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import random
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
+from stable_baselines3.common.utils import set_random_seed
+
+from sb3_lemur.buffers import RelabelingReplayBuffer
+from sb3_lemur.config import ConfigError, LemurConfig, TeacherConfig, parse_config
+from sb3_lemur.env_util import make_mo_env, make_vec_env, reward_space_of
+from sb3_lemur.exploration import make_explorer, pretrain
+from sb3_lemur.metrics.alignment import reward_alignment
+from sb3_lemur.morld.evaluation import learned_rewards
+from sb3_lemur.morld.members import check_sac_action_space
+from sb3_lemur.morld.population import MORLDPopulation, _PopulationProgress
+from sb3_lemur.preferences.query_sampling import make_query_sampler
+from sb3_lemur.preferences.teachers import ScriptedTeacher, Teacher, TeacherPanel, WeightSchedule
+from sb3_lemur.reward_learner import PreferenceRewardLearner
+from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
+
+CHECKPOINT = "checkpoint"
+STATE_FILE = "lemur.json"
+ALIGNMENT_KEYS = ("spearman", "pearson", "voc_traj", "kendall_tau", "tac")
+
+
+def build_teacher(config: TeacherConfig, seed: int) -> ScriptedTeacher:
+    """A scripted teacher from its config entry (preset, mistake rate, weight schedule).
+
+    :param config: the entry
+    :param seed: its label-noise seed
+    """
+    weights: Any = config.weights
+    if config.schedule:
+        weights = WeightSchedule([(0, config.weights), *[(int(step), w) for step, w in config.schedule]])
+    teacher = ScriptedTeacher.from_preset(config.preset, config.name, weights, scale=config.scale, seed=seed)
+    if config.eps is not None:
+        teacher.eps = float(config.eps)
+    return teacher
+
+
+class LEMUR:
+    """LEMUR on Stable-Baselines3: k-NN pre-training, per-teacher reward models from preferences, a MORL/D population.
+
+    A LEMUR lives in its run directory: preference datasets (``preferences/<teacher>/``, written as labels arrive),
+    SB3 logs (``progress.csv``, TensorBoard), and the last checkpoint (``checkpoint/``: explorer or population members
+    as SB3 zips, reward models with optimiser state, the shared buffer, counters and RNG states).
+    ``LEMUR.load(run_dir)`` restores it and ``learn`` continues where it stopped.
+
+    With ``oracle=True`` the same pipeline runs on the teachers' ground-truth utilities (no queries): the paper's upper
+    bound. Scripted teachers read ground truth to answer; nothing else does, except evaluation reports.
+
+    :param env_id: an MO env id (``mo-halfcheetah-v5``, ``mo-two-goal-point-v0``, ...)
+    :param config: the run's configuration
+    :param run_dir: where everything is written
+    :param seed: run seed (env, torch, numpy, teachers, queries)
+    :param oracle: train on ground-truth teacher utilities instead of learned ones
+    :param teachers: override the scripted teachers with any :class:`Teacher` implementations (e.g. a human), in the
+        order of ``config.teachers``; their ``start_step`` still comes from the config
+    :param log_formats: SB3 logger formats
+    :param verbose: 0 or 1
+    """
+
+    def __init__(
+        self,
+        env_id: str,
+        config: LemurConfig,
+        run_dir: str | os.PathLike,
+        seed: int = 0,
+        oracle: bool = False,
+        teachers: list[Teacher] | None = None,
+        log_formats: list[str] | None = None,
+        verbose: int = 1,
+    ):
+        self.env_id = env_id
+        self.config = config
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.seed = seed
+        self.oracle = oracle
+        self.verbose = verbose
+        self.log_formats = log_formats or (["stdout", "csv", "tensorboard"] if verbose else ["csv"])
+        set_random_seed(seed)
+        self.env = make_vec_env(env_id, config.n_envs, seed=seed, env_kwargs=config.env_kwargs)
+        self.eval_env = make_mo_env(env_id, **config.env_kwargs)
+        check_sac_action_space(self.env)
+        native_dim = reward_space_of(self.eval_env).shape[0]
+        for tc in config.teachers:
+            if len(tc.weights) != native_dim:
+                raise ConfigError(
+                    f"teacher {tc.name!r} has {len(tc.weights)} weights but {env_id} has {native_dim} native objectives"
+                )
+        self.all_teachers: list[Teacher] = teachers or [
+            build_teacher(t, seed + 101 * i) for i, t in enumerate(config.teachers)
+        ]
+        self.start_steps = {t.name: t.start_step for t in config.teachers}
+        self.active = [t.name for t in config.teachers if t.start_step == 0]
+        self.explorer_timesteps = 0
+        self.last_feedback_step: int | None = None
+        self.sessions = 0
+        self.last_checkpoint_step = 0
+        self.wall_time_s = 0.0
+        self.last_fit: dict[str, Any] = {}
+        self.last_alignment: dict[str, Any] | None = None
+
+        self.explorer, self.buffer = make_explorer(
+            self.env,
+            buffer_size=config.buffer_size,
+            seed=seed,
+            entropy_kwargs=self._entropy_kwargs(),
+            batch_size=config.explorer.batch_size,
+            learning_rate=config.explorer.learning_rate,
+            learning_starts=config.explorer.learning_starts,
+            policy_kwargs=dict(net_arch=config.explorer.net_arch),
+            replay_buffer_kwargs=dict(relabel=config.population.relabel, scalarization=config.population.scalarization),
+            device=config.device,
+            verbose=0,
+        )  # fmt: skip
+        panel = TeacherPanel([self.teacher(name) for name in self.active])
+        self.learner: PreferenceRewardLearner | None = None
+        if oracle:
+            self.reward: Any = GroundTruthTeacherReward(self.ground_truth_weights(0))
+        else:
+            self.learner = PreferenceRewardLearner(
+                panel, self.env.observation_space, self.env.action_space, self.run_dir / "preferences", config.reward_model,
+                config.segment_length, make_query_sampler(config.query_sampler), seed=seed,
+            )  # fmt: skip
+            self.reward = self.learner.vector_reward
+        self.population: MORLDPopulation | None = None
+
+    def _entropy_kwargs(self) -> dict[str, Any]:
+        explorer = self.config.explorer
+        return dict(k=explorer.k, log_distance=explorer.log_distance, max_reference=explorer.max_reference)
+
+    # ------------------------------------------------------------------ teachers
+    def teacher(self, name: str) -> Teacher:
+        """A configured teacher by name."""
+        for teacher in self.all_teachers:
+            if teacher.name == name:
+                return teacher
+        raise KeyError(name)
+
+    def ground_truth_weights(self, step: int) -> np.ndarray | None:
+        """(m, d) current ground-truth weights of the active scripted teachers (reporting and the Oracle), or None."""
+        rows = []
+        for name in self.active:
+            teacher = self.teacher(name)
+            if not hasattr(teacher, "weights_at"):
+                return None
+            rows.append(teacher.weights_at(step))  # type: ignore[attr-defined]
+        return np.asarray(rows, dtype=np.float32)
+
+    def add_teacher(self, teacher: Teacher | str) -> None:
+        """Bring a teacher in now (mid-run included): a fresh reward model, one more reward component, re-spread member
+        weights; the members keep their networks.
+
+        :param teacher: a new teacher, or the name of a configured one whose ``start_step`` is later
+        """
+        if isinstance(teacher, str):
+            teacher = self.teacher(teacher)
+        elif teacher.name not in [t.name for t in self.all_teachers]:
+            self.all_teachers.append(teacher)
+        if teacher.name in self.active:
+            raise ValueError(f"teacher {teacher.name!r} is already active")
+        self.active.append(teacher.name)
+        step = self.num_timesteps
+        if self.oracle:
+            self.reward.set_teacher_weights(self.ground_truth_weights(step))
+        else:
+            assert self.learner is not None
+            self.learner.add_teacher(teacher)
+            if self.buffer.size() >= self.config.segment_length:
+                self._feedback([teacher.name], step)
+        if self.population is not None:
+            self.population.teacher_names = list(self.active)
+            self.population.ref_point = self._active_ref_point()
+            self.population.teacher_weights = self.ground_truth_weights(step)
+            self.population.set_reward_function(self.reward)
+
+    # ------------------------------------------------------------------ stages
+    @property
+    def num_timesteps(self) -> int:
+        """Environment steps of the MORL stage so far."""
+        return 0 if self.population is None else self.population.num_timesteps
+
+    def queries_used(self) -> dict[str, int]:
+        """Labels stored per active teacher."""
+        return {} if self.learner is None else self.learner.queries_used()
+
+    def _feedback(self, names: list[str], step: int) -> None:
+        assert self.learner is not None
+        budget = self.config.total_queries
+        due = {n: min(self.config.queries_per_session, budget - self.learner.queries_used()[n]) for n in names}
+        due = {n: q for n, q in due.items() if q > 0}
+        for name, n_queries in due.items():
+            self.learner.collect(self.buffer, n_queries, step, teachers=[name])
+        fits = self.learner.update(teachers=[n for n in names if len(self.learner.datasets[n]) > 0])
+        self.last_fit = {n: {"loss": f.loss, "accuracy": f.accuracy, "queries": f.n_queries} for n, f in fits.items()}
+        if fits and self.config.relabel_all:
+            self.buffer.relabel_all()
+        self.sessions += 1
+        self.last_feedback_step = step
+
+    def _segments_available(self) -> bool:
+        from sb3_lemur.preferences.segments import valid_segment_starts
+
+        return len(valid_segment_starts(self.buffer, self.config.segment_length)[0]) > 0
+
+    def _budget_left(self) -> bool:
+        return self.learner is not None and any(v < self.config.total_queries for v in self.learner.queries_used().values())
+
+    def _active_ref_point(self) -> np.ndarray | None:
+        """The configured reference point restricted to the active teachers, in their order."""
+        if self.config.ref_point is None:
+            return None
+        names = [t.name for t in self.config.teachers]
+        return np.asarray([self.config.ref_point[names.index(n)] for n in self.active], dtype=np.float64)
+
+    def _make_population(self) -> MORLDPopulation:
+        config, pop = self.config, self.config.population
+        member = config.member
+        member_kwargs = dict(
+            learning_rate=member.learning_rate, batch_size=member.batch_size, tau=member.tau,
+            learning_starts=member.learning_starts,
+            train_freq=member.train_freq, gradient_steps=member.gradient_steps, policy_kwargs=dict(net_arch=member.net_arch),
+            device=config.device,
+        )  # fmt: skip
+        if member.critic_learning_rate is not None and not hasattr(self.env.action_space, "n"):
+            member_kwargs["critic_learning_rate"] = member.critic_learning_rate
+        if member.target_entropy_scale is not None:
+            member_kwargs["target_entropy_scale"] = member.target_entropy_scale
+        ref = (
+            None
+            if config.ref_point is None
+            else [config.ref_point[[t.name for t in config.teachers].index(n)] for n in self.active]
+        )
+        population = MORLDPopulation(
+            self.env, self.reward, self.eval_env, pop_size=pop.pop_size, storage=self.buffer,
+            exchange_every=pop.exchange_every, update_passes=pop.update_passes, neighborhood_size=pop.neighborhood_size,
+            weight_adaptation=pop.weight_adaptation, delta=pop.delta, transfer=pop.transfer, shared_buffer=pop.shared_buffer,
+            relabel=pop.relabel, scalarization=pop.scalarization, eval_episodes=config.eval_episodes, gamma=member.gamma,
+            teacher_weights=self.ground_truth_weights(0), teacher_names=list(self.active), ref_point=ref,
+            member_kwargs=member_kwargs, seed=self.seed, log_dir=self.run_dir, log_formats=self.log_formats,
+            verbose=self.verbose,
+        )  # fmt: skip
+        population.on_log = self._log_extras
+        self.buffer._weight = None  # the explorer's 1-dim weight; members sample through their own views
+        return population
+
+    def learn(
+        self, total_timesteps: int | None = None, callback: BaseCallback | None = None, progress_bar: bool = False
+    ) -> LEMUR:
+        """Run (or continue) LEMUR until the MORL stage has ``total_timesteps`` env steps (default: the config's).
+
+        Stages: k-NN pre-training for ``explorer_steps`` -> first feedback session (M queries per teacher, first fit)
+        -> MORL/D turns, with a feedback session every ``feedback_interval`` steps while the query budget lasts.
+
+        :param total_timesteps: MORL-stage env steps in total (not added: a resumed run stops at the same budget)
+        :param callback: SB3 callback passed to the explorer's and every member's ``learn``
+        :param progress_bar: progress bars (explorer, then the MORL stage)
+        """
+        start = time.perf_counter()
+        config = self.config
+        target = config.n_timesteps if total_timesteps is None else int(total_timesteps)
+        try:
+            # Stage 0: unsupervised pre-training, in checkpointed chunks.
+            while self.explorer_timesteps < config.explorer_steps:
+                chunk = config.explorer_steps - self.explorer_timesteps
+                if config.checkpoint_freq > 0:
+                    chunk = min(chunk, config.checkpoint_freq)
+                pretrain(self.explorer, chunk, callback=callback, progress_bar=progress_bar)
+                self.explorer_timesteps = int(self.explorer.num_timesteps)
+                self.save()
+            if self.population is None:
+                self.explorer = None  # its buffer lives on in the population
+                self.population = self._make_population()
+            # Stage 1: the first feedback session (and for teachers that joined while the run was down).
+            if self.learner is not None and self.last_feedback_step is None and self._segments_available():
+                self._feedback(list(self.active), self.num_timesteps)
+                self.save()
+            # Stages 2-3: MORL/D on the learned vector reward, with periodic feedback.
+            bar = None
+            callbacks = [] if callback is None else [callback]
+            if progress_bar and self.num_timesteps < target:
+                from tqdm.rich import tqdm
+
+                bar = tqdm(total=target, initial=self.num_timesteps, desc="LEMUR MORL/D")
+                callbacks.append(_PopulationProgress(bar))
+            try:
+                while self.num_timesteps < target:
+                    self._due_events()
+                    steps = min(self.population.exchange_every, target - self.num_timesteps)
+                    if not self.population.train_turn(steps, CallbackList(list(callbacks))):
+                        break
+                    if config.checkpoint_freq > 0 and self.num_timesteps - self.last_checkpoint_step >= config.checkpoint_freq:
+                        self.save()
+            finally:
+                if bar is not None:
+                    bar.close()
+            self.save()
+        finally:
+            self.wall_time_s += time.perf_counter() - start
+        return self
+
+    def _due_events(self) -> None:
+        assert self.population is not None
+        step = self.num_timesteps
+        for name, start in self.start_steps.items():
+            if name not in self.active and start <= step:
+                self.add_teacher(name)
+        truth = self.ground_truth_weights(step)
+        if truth is not None:
+            self.population.teacher_weights = truth
+            if self.oracle and not np.allclose(truth, self.reward.teacher_weights):
+                self.reward.set_teacher_weights(truth)
+        if self.learner is not None and self._budget_left():
+            if self.last_feedback_step is None:
+                # Without pre-training the first session waits until the buffer holds one segment per query.
+                if self._segments_available():
+                    self._feedback(list(self.active), step)
+            elif step - self.last_feedback_step >= self.config.feedback_interval:
+                self._feedback(list(self.active), step)
+
+    # ------------------------------------------------------------------ logging and results
+    def _log_extras(self, logger: Any) -> None:
+        for name, used in self.queries_used().items():
+            logger.record(f"reward/{name}_queries", used)
+        for name, fit in self.last_fit.items():
+            logger.record(f"reward/{name}_loss", fit["loss"])
+            logger.record(f"reward/{name}_accuracy", fit["accuracy"])
+        logger.record("reward/feedback_sessions", self.sessions)
+        self.last_alignment = self.alignment()
+        if self.last_alignment is not None:
+            for key in ALIGNMENT_KEYS:
+                logger.record(f"alignment/{key}", self.last_alignment[key])
+
+    def alignment(self) -> dict[str, Any] | None:
+        """Reward-alignment metrics of the learned models on the last evaluation episodes (None for the Oracle)."""
+        population = self.population
+        truth = self.ground_truth_weights(self.num_timesteps)
+        if self.oracle or population is None or not population.evaluations or truth is None:
+            return None
+        predicted: dict[str, list[np.ndarray]] = {n: [] for n in self.active}
+        true: dict[str, list[np.ndarray]] = {n: [] for n in self.active}
+        policy_ids = []
+        for member, evaluation in enumerate(population.evaluations):
+            for episode in evaluation.episodes:
+                learned = learned_rewards(self.reward, episode, population.weights[member])
+                for j, name in enumerate(self.active):
+                    predicted[name].append(learned[:, j])
+                    true[name].append(episode.native_rewards @ truth[j])
+                policy_ids.append(member)
+        return reward_alignment(predicted, true, gamma=self.config.member.gamma, policy_ids=policy_ids)
+
+    def results(self) -> dict[str, Any]:
+        """The run's figures, as ``results.json`` holds them (see the README for the schema)."""
+        population = self.population
+        report = population.report() if population is not None else {}
+        alignment = self.alignment()
+        return {
+            "env": self.env_id,
+            "algo": "oracle" if self.oracle else "lemur",
+            "seed": self.seed,
+            "env_steps": self.num_timesteps,
+            "explorer_steps": self.explorer_timesteps,
+            "queries_per_teacher": self.queries_used(),
+            "wall_time_s": self.wall_time_s,
+            "teacher_names": list(self.active),
+            "front": report.get("front"),
+            "front_discounted": report.get("front_discounted"),
+            "hypervolume": report.get("hypervolume"),
+            "hypervolume_discounted": report.get("hypervolume_discounted"),
+            "ref_point": None if population is None or population.ref_point is None else population.ref_point.tolist(),
+            "sparsity": report.get("sparsity"),
+            "eum": report.get("eum"),
+            "cardinality": report.get("cardinality"),
+            "weights": report.get("weights"),
+            "reward_alignment": None if alignment is None else {k: alignment[k] for k in ALIGNMENT_KEYS},
+            "success_rate": report.get("success_rate"),
+        }  # fmt: skip
+
+    # ------------------------------------------------------------------ use
+    def pareto_front(self) -> list[dict[str, Any]]:
+        """The members at the last evaluation: weight, learned and ground-truth returns, whether non-dominated."""
+        if self.population is None or not self.population.evaluations:
+            return []
+        report = self.population.report()
+        out = []
+        for i, evaluation in enumerate(self.population.evaluations):
+            out.append(
+                {
+                    "member": i,
+                    "weight": self.population.weights[i].tolist(),
+                    "learned_return": evaluation.learned_return.tolist(),
+                    "teacher_return": None if evaluation.teacher_return is None else evaluation.teacher_return.tolist(),
+                    "non_dominated": report.get("non_dominated", [None] * (i + 1))[i],
+                }
+            )
+        return out
+
+    def predict(
+        self, observation: np.ndarray, weight: np.ndarray | None = None, deterministic: bool = True
+    ) -> tuple[Any, Any]:
+        """Act with the member whose weight is closest to ``weight`` (a trade-off between the teachers).
+
+        :param observation: as SB3's ``predict``
+        :param weight: (m,) desired trade-off; default: the middle of the simplex
+        :param deterministic: as SB3's ``predict``
+        """
+        if self.population is None:
+            raise RuntimeError("LEMUR has no population yet: call learn() first")
+        m = self.population.m
+        target = np.full(m, 1.0 / m) if weight is None else np.asarray(weight, dtype=np.float32)
+        if target.shape != (m,):
+            raise ValueError(f"weight has shape {target.shape}, expected ({m},): one entry per teacher")
+        index = int(np.argmin(np.linalg.norm(self.population.weights - target, axis=1)))
+        return self.population.members[index].predict(observation, deterministic=deterministic)
+
+    # ------------------------------------------------------------------ checkpoints
+    def save(self, path: str | os.PathLike | None = None) -> None:
+        """Write a checkpoint atomically (a new folder, then swapped in); labels are already on disk.
+
+        :param path: the run directory (default: this run's)
+        """
+        run_dir = Path(path) if path is not None else self.run_dir
+        tmp, final, old = run_dir / f"{CHECKPOINT}.tmp", run_dir / CHECKPOINT, run_dir / f"{CHECKPOINT}.old"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        if self.population is None:
+            self.explorer.save(tmp / "explorer.zip")
+        else:
+            self.population.save(tmp / "population")
+        if self.learner is not None:
+            self.learner.save_models(tmp / "reward_models")
+        save_to_pkl(tmp / "buffer.pkl", self.buffer)
+        rng = {
+            "numpy": np.random.get_state(),  # noqa: NPY002  (SB3 samples batches from the global generator)
+            "torch": th.get_rng_state(),
+            "python": random.getstate(),
+            "query": None if self.learner is None else self.learner.query_rng.bit_generator.state,
+            "trainers": {} if self.learner is None else self.learner.rng_states(),
+            "teachers": {t.name: t.rng.bit_generator.state for t in self.all_teachers if hasattr(t, "rng")},
+        }  # fmt: skip
+        with open(tmp / "rng.pkl", "wb") as handle:
+            pickle.dump(rng, handle)
+        state = {
+            "env_id": self.env_id, "seed": self.seed, "oracle": self.oracle, "config": self.config.to_dict(),
+            "explorer_timesteps": self.explorer_timesteps, "num_timesteps": self.num_timesteps, "active": self.active,
+            "last_feedback_step": self.last_feedback_step, "sessions": self.sessions, "wall_time_s": self.wall_time_s,
+            "has_population": self.population is not None,
+        }  # fmt: skip
+        (tmp / STATE_FILE).write_text(json.dumps(state, indent=2))
+        for file in tmp.rglob("*"):
+            if file.is_file():
+                with open(file, "rb") as handle:
+                    os.fsync(handle.fileno())
+        if final.exists():
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(final, old)
+        os.replace(tmp, final)
+        shutil.rmtree(old, ignore_errors=True)
+        self.last_checkpoint_step = self.num_timesteps
+
+    @staticmethod
+    def checkpoint_dir(run_dir: str | os.PathLike) -> Path:
+        """The checkpoint folder of a run (the previous one if a crash interrupted the swap)."""
+        run_dir = Path(run_dir)
+        for name in (CHECKPOINT, f"{CHECKPOINT}.old"):
+            if (run_dir / name / STATE_FILE).exists():
+                return run_dir / name
+        raise ConfigError(f"{run_dir} is not a LEMUR run directory: it has no {CHECKPOINT}/{STATE_FILE}")
+
+    @classmethod
+    def load(cls, run_dir: str | os.PathLike, log_formats: list[str] | None = None, verbose: int = 1) -> LEMUR:
+        """Restore a run from its last checkpoint: counters, RNG states, buffer, reward models, explorer or population.
+
+        Labels written after the checkpoint are kept (they are on disk) and count towards the budget.
+
+        :param run_dir: the run directory
+        :param log_formats: SB3 logger formats
+        :param verbose: 0 or 1
+        """
+        checkpoint = cls.checkpoint_dir(run_dir)
+        state = json.loads((checkpoint / STATE_FILE).read_text())
+        config = parse_config(state["config"], where=f"{checkpoint / STATE_FILE}")
+        lemur = cls(state["env_id"], config, run_dir, state["seed"], state["oracle"], log_formats=log_formats, verbose=verbose)
+        for name in state["active"]:
+            if name not in lemur.active:
+                lemur.active.append(name)
+                if lemur.learner is not None:
+                    lemur.learner.add_teacher(lemur.teacher(name))
+        if lemur.oracle:
+            lemur.reward.set_teacher_weights(lemur.ground_truth_weights(state["num_timesteps"]))
+        buffer: RelabelingReplayBuffer = load_from_pkl(checkpoint / "buffer.pkl")
+        buffer.device = lemur.buffer.device
+        lemur.buffer = buffer
+        lemur.explorer_timesteps = state["explorer_timesteps"]
+        lemur.last_feedback_step = state["last_feedback_step"]
+        lemur.sessions = state["sessions"]
+        lemur.wall_time_s = state["wall_time_s"]
+        if lemur.learner is not None and (checkpoint / "reward_models").exists():
+            lemur.learner.load_models(checkpoint / "reward_models")
+        if state["has_population"]:
+            lemur.explorer = None
+            lemur.population = lemur._make_population()
+            lemur.population.load_members(checkpoint / "population")
+        else:
+            from sb3_lemur.exploration import KNNStateEntropyReward
+
+            explorer = type(lemur.explorer).load(checkpoint / "explorer.zip", env=lemur.env, device=config.device)
+            buffer.set_reward_function(KNNStateEntropyReward(buffer, seed=lemur.seed, **lemur._entropy_kwargs()))
+            buffer.weight = [1.0]
+            explorer.replay_buffer = buffer
+            lemur.explorer = explorer
+        buffer.start_new_episodes()  # the env restarts: no segment may join the pieces before and after the crash
+        with open(checkpoint / "rng.pkl", "rb") as handle:
+            rng = pickle.load(handle)
+        np.random.set_state(rng["numpy"])  # noqa: NPY002
+        th.set_rng_state(rng["torch"])
+        random.setstate(rng["python"])
+        if lemur.learner is not None and rng["query"] is not None:
+            lemur.learner.query_rng.bit_generator.state = rng["query"]
+            for name, trainer_state in (rng["trainers"] or {}).items():
+                if name in lemur.learner.trainers:
+                    lemur.learner.trainers[name].rng.bit_generator.state = trainer_state
+        for teacher in lemur.all_teachers:
+            if teacher.name in rng["teachers"] and hasattr(teacher, "rng"):
+                teacher.rng.bit_generator.state = rng["teachers"][teacher.name]
+        lemur.last_checkpoint_step = lemur.num_timesteps
+        return lemur

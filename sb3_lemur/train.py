@@ -1,0 +1,128 @@
+"""Train from a zoo config: ``python -m sb3_lemur.train --algo lemur --env ENV [-f LOG_DIR] [-params key:value ...]``.
+
+Flags follow rl-zoo3 where they exist. A run writes ``LOG_DIR/<algo>/<env>_<run>/`` with the resolved ``config.yml``,
+``args.yml``, SB3 logs (``progress.csv``, TensorBoard events, ``member_<i>/``), ``preferences/`` (the labels),
+``checkpoint/`` (reward models, members as SB3 zips, the buffer, counters, RNG states), ``results.json`` and
+``plots/``. ``--resume RUN_DIR`` continues a killed run from its last checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import torch as th
+import yaml
+
+from sb3_lemur.config import ConfigError, available_algos, load_zoo_config
+from sb3_lemur.lemur import LEMUR
+
+ALGOS = ("lemur", "oracle")
+ARGS_FILE = "args.yml"
+RESULTS_FILE = "results.json"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m sb3_lemur.train", description=__doc__.split("\n")[0])
+    parser.add_argument("--algo", default="lemur", help=f"algorithm: {', '.join(ALGOS)}")
+    parser.add_argument("--env", help="env id (a block of the zoo config)")
+    parser.add_argument("-conf", "--conf-file", dest="conf_file", help="config file (default zoo_configs/<algo>.yml)")
+    parser.add_argument(
+        "-n", "--n-timesteps", dest="n_timesteps", type=int, help="MORL-stage env steps (overrides the config)"
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("-f", "--log-folder", dest="log_folder", default="logs")
+    parser.add_argument(
+        "-params",
+        "--hyperparams",
+        dest="hyperparams",
+        nargs="+",
+        default=[],
+        metavar="KEY:VALUE",
+        help="config overrides, dotted keys for sections: population.pop_size:4 reward_model.kind:ensemble",
+    )
+    parser.add_argument("-P", "--progress", action="store_true", help="show progress bars")
+    parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots at the end")
+    parser.add_argument("--verbose", type=int, default=1)
+    return parser
+
+
+def next_run_dir(log_folder: Path, algo: str, env_id: str) -> Path:
+    """``LOG_DIR/<algo>/<env>_<n>`` with n one above the highest existing (rl-zoo's numbering)."""
+    base = log_folder / algo
+    numbers = [int(p.name.rsplit("_", 1)[1]) for p in base.glob(f"{env_id}_*") if p.name.rsplit("_", 1)[1].isdigit()]
+    return base / f"{env_id}_{max(numbers, default=0) + 1}"
+
+
+def write_yaml(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(yaml.safe_dump(data, sort_keys=False))
+    os.replace(tmp, path)
+
+
+def write_results(run_dir: Path, results: dict[str, Any]) -> Path:
+    path = run_dir / RESULTS_FILE
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(results, indent=2))
+    os.replace(tmp, path)
+    return path
+
+
+def setup(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
+    """Everything that can fail on user input, turned into one-line ConfigErrors."""
+    if args.resume:
+        run_dir = Path(args.resume)
+        if not (run_dir / ARGS_FILE).exists():
+            raise ConfigError(f"--resume {run_dir}: not a run directory (no {ARGS_FILE}); give LOG_DIR/<algo>/<env>_<n>")
+        saved = yaml.safe_load((run_dir / ARGS_FILE).read_text())
+        lemur = LEMUR.load(run_dir, verbose=args.verbose)
+        return lemur, run_dir, saved.get("n_timesteps")
+    if args.algo not in ALGOS:
+        raise ConfigError(
+            f"unknown --algo {args.algo!r}: use one of {', '.join(ALGOS)} (configs: {', '.join(available_algos())})"
+        )
+    if not args.env:
+        raise ConfigError("--env is required (e.g. --env mo-two-goal-point-v0)")
+    config = load_zoo_config(args.algo, args.env, args.conf_file, args.hyperparams)
+    if args.n_timesteps is not None:
+        config.n_timesteps = args.n_timesteps
+    run_dir = next_run_dir(Path(args.log_folder), args.algo, args.env)
+    run_dir.mkdir(parents=True)
+    write_yaml(run_dir / "config.yml", config.to_dict())
+    write_yaml(run_dir / ARGS_FILE, {**vars(args), "run_dir": str(run_dir), "n_timesteps": config.n_timesteps})
+    lemur = LEMUR(args.env, config, run_dir, seed=args.seed, oracle=args.algo == "oracle", verbose=args.verbose)
+    return lemur, run_dir, config.n_timesteps
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    args = build_parser().parse_args(argv)
+    if args.threads:
+        th.set_num_threads(args.threads)
+    try:
+        lemur, run_dir, n_timesteps = setup(args)
+    except (ConfigError, ValueError, FileNotFoundError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+    print(f"run directory: {run_dir}")
+    lemur.learn(n_timesteps, progress_bar=args.progress)
+    results = lemur.results()
+    path = write_results(run_dir, results)
+    print(f"results: {path}")
+    print(f"hypervolume {results['hypervolume']}, queries per teacher {results['queries_per_teacher']}")
+    if not args.no_plots:
+        from sb3_lemur.plot import main as plot_main
+
+        # Every run of this log folder, side by side, so LEMUR and Oracle runs compare at a glance.
+        plot_main([str(run_dir.parent.parent), "-o", str(run_dir / "plots")])
+        print(f"plots: {run_dir / 'plots'}")
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,199 @@
+"""LEMUR and Oracle end to end on the shipped env, kill-and-resume, teachers added / changed mid-run, the CLIs."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+import yaml
+
+from sb3_lemur.config import configured_envs, load_zoo_config
+from sb3_lemur.env_util import make_mo_env
+from sb3_lemur.lemur import LEMUR
+from sb3_lemur.metrics.front import hypervolume
+from sb3_lemur.preferences import PreferenceDataset
+from sb3_lemur.train import main as train_main
+
+ENV_ID = "mo-two-goal-point-v0"
+ROOT = Path(__file__).resolve().parents[1]
+# Small budgets for CI (the shipped config runs 6000 MORL steps; these keep the learning assertion meaningful).
+FAST = ["n_timesteps:4000", "explorer_steps:1000", "population.exchange_every:1000"]
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(threads)
+
+
+def random_policy_hypervolume(ref_point: list[float], teachers: np.ndarray, episodes: int = 5) -> float:
+    env = make_mo_env(ENV_ID)
+    env.action_space.seed(0)
+    points = []
+    for episode in range(episodes):
+        env.reset(seed=episode)
+        total, done = np.zeros(2), False
+        while not done:
+            _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+            total += teachers @ reward
+            done = terminated or truncated
+        points.append(total)
+    return hypervolume(np.array(points), np.array(ref_point))
+
+
+@pytest.mark.parametrize("algo", ["lemur", "oracle"])
+def test_end_to_end_learns_a_front_better_than_random(tmp_path: Path, algo: str) -> None:
+    results = train_main(["--algo", algo, "--env", ENV_ID, "-f", str(tmp_path), "--verbose", "0", "-params", *FAST])
+    run_dir = tmp_path / algo / f"{ENV_ID}_1"
+    saved = json.loads((run_dir / "results.json").read_text())
+    assert saved["env_steps"] == 4000 and saved["algo"] == algo
+    teachers = np.array([[0.8, 0.2], [0.2, 0.8]])
+    baseline = random_policy_hypervolume(saved["ref_point"], teachers)
+    assert saved["hypervolume"] > 2 * baseline, (saved["hypervolume"], baseline)
+    assert len(saved["front"]) == 3 and len(saved["front"][0]) == 2
+    if algo == "lemur":
+        assert saved["queries_per_teacher"] == {"A": 200, "B": 200}  # M=100 at start and after 2000 steps; budget 300
+        assert saved["reward_alignment"]["spearman"] > 0.5
+        assert len(PreferenceDataset.open(run_dir / "preferences" / "A")) == 200
+    else:
+        assert saved["queries_per_teacher"] == {} and saved["reward_alignment"] is None
+    assert (run_dir / "plots" / f"pareto_front_{ENV_ID}.png").exists()
+    assert {"config.yml", "args.yml", "progress.csv", "checkpoint"} <= {p.name for p in run_dir.iterdir()}
+    assert results["hypervolume"] == saved["hypervolume"]
+
+
+def test_kill_and_resume_loses_no_label_and_respects_the_budget(tmp_path: Path) -> None:
+    command = [sys.executable, "-m", "sb3_lemur.train", "--env", ENV_ID, "-f", str(tmp_path), "--verbose", "0", "--no-plots",
+               "--threads", "1", "-params", "n_timesteps:5000", "explorer_steps:1000", "population.exchange_every:500",
+               "checkpoint_freq:500", "feedback_interval:1000", "queries_per_session:60", "total_queries:240"]  # fmt: skip
+    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    run_dir = tmp_path / "lemur" / f"{ENV_ID}_1"
+    state_file = run_dir / "checkpoint" / "lemur.json"
+    deadline = time.time() + 240
+    try:
+        # Kill -9 once the MORL stage has checkpointed at least once, after the second feedback session.
+        while time.time() < deadline:
+            if state_file.exists():
+                try:
+                    state = json.loads(state_file.read_text())
+                except (json.JSONDecodeError, OSError):
+                    state = {}
+                if state.get("num_timesteps", 0) >= 1500:
+                    break
+            if process.poll() is not None:
+                pytest.fail("the training process ended before it could be killed")
+            time.sleep(0.2)
+        else:
+            pytest.fail("no MORL checkpoint within the deadline")
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait()
+    finally:
+        if process.poll() is None:
+            process.kill()
+    labels_at_kill = len(PreferenceDataset.open(run_dir / "preferences" / "A"))
+    assert labels_at_kill >= 120
+    killed_at = json.loads(state_file.read_text())["num_timesteps"]
+    results = train_main(["--resume", str(run_dir), "--verbose", "0", "--no-plots"])
+    assert results["env_steps"] == 5000  # the budget of the original run, not 5000 more
+    assert killed_at < 5000
+    final_labels = results["queries_per_teacher"]["A"]
+    assert labels_at_kill <= final_labels <= 240  # nothing lost, budget respected
+    reopened = PreferenceDataset.open(run_dir / "preferences" / "A")
+    assert len(reopened) == final_labels
+    np.testing.assert_array_equal(np.diff(reopened.query_ids) > 0, True)
+
+
+def test_teacher_added_and_weights_changed_mid_run(tmp_path: Path) -> None:
+    config = load_zoo_config(
+        "lemur", ENV_ID,
+        overrides=[*FAST, "n_timesteps:3000", "checkpoint_freq:0",
+                   "teachers:[{name: A, weights: [0.8, 0.2], schedule: [[1000, [0.3, 0.7]]]}, {name: B, weights: [0.2, 0.8]},"
+                   " {name: C, weights: [0.5, 0.5], start_step: 1000}]",
+                   "ref_point:[-200, -200, -200]"],
+    )  # fmt: skip
+    lemur = LEMUR(ENV_ID, config, tmp_path / "run", seed=0, verbose=0)
+    lemur.learn(1000)
+    assert lemur.active == ["A", "B"] and lemur.population.m == 2
+    members_before = [member.actor for member in lemur.population.members]
+    lemur.learn(3000)
+    assert lemur.active == ["A", "B", "C"]
+    assert lemur.population.m == 3 and lemur.reward.reward_dim == 3 and lemur.population.weights.shape == (3, 3)
+    # The population kept training: the same SB3 members, not re-initialised.
+    assert [member.actor for member in lemur.population.members] == members_before
+    assert lemur.queries_used()["C"] > 0
+    # Teacher A's labels after step 1000 follow its new weights: the ground truth used for reporting changed too.
+    np.testing.assert_allclose(lemur.ground_truth_weights(2000)[0], [0.3, 0.7])
+    results = lemur.results()
+    assert len(results["front"][0]) == 3 and results["teacher_names"] == ["A", "B", "C"]
+
+
+def test_oracle_follows_the_changed_weights(tmp_path: Path) -> None:
+    config = load_zoo_config(
+        "lemur", ENV_ID,
+        overrides=[*FAST, "n_timesteps:2000", "checkpoint_freq:0",
+                   "teachers:[{name: A, weights: [0.8, 0.2], schedule: [[1000, [0.3, 0.7]]]},"
+                   " {name: B, weights: [0.2, 0.8]}]"],
+    )  # fmt: skip
+    lemur = LEMUR(ENV_ID, config, tmp_path / "run", seed=0, oracle=True, verbose=0)
+    lemur.learn(2000)
+    np.testing.assert_allclose(lemur.reward.teacher_weights[0], [0.3, 0.7])
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        (["populaton.pop_size:3"], "unknown key 'populaton'"),
+        (["population.popsize:3"], "unknown key 'popsize' in lemur.yml"),
+        (["teachers:[{name: A, weights: [0.8, 0.2, 0.0]}, {name: B, weights: [0.2, 0.8, 0.0]}]", "ref_point:null"],
+         "has 3 weights but mo-two-goal-point-v0 has 2"),
+        (["teachers:[{name: A, weights: [0.9, 0.2]}]", "ref_point:null"], "must lie on the simplex"),
+        (["ref_point:[-200]"], "ref_point has 1 entries but there are 2 teachers"),
+    ],
+)  # fmt: skip
+def test_config_errors_are_one_line(tmp_path: Path, capsys, params: list[str], message: str) -> None:
+    with pytest.raises(SystemExit) as raised:
+        train_main(["--env", ENV_ID, "-f", str(tmp_path), "--verbose", "0", "-params", *params])
+    assert raised.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1, err
+
+
+def test_cli_errors_for_env_and_resume(tmp_path: Path, capsys) -> None:
+    for argv, message in (
+        (["--env", "mo-nonexistent-v0", "-f", str(tmp_path)], "has no block for env 'mo-nonexistent-v0'"),
+        (["--resume", str(tmp_path)], "not a run directory"),
+        (["--algo", "ppo", "--env", ENV_ID], "unknown --algo 'ppo'"),
+    ):
+        with pytest.raises(SystemExit):
+            train_main(argv)
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1, err
+    with pytest.raises(ValueError, match="unknown env id"):
+        config = load_zoo_config("lemur", ENV_ID)
+        LEMUR("mo-nonexistent-v0", config, tmp_path / "x", verbose=0)
+
+
+@pytest.mark.parametrize("env_id", configured_envs("lemur"))
+def test_every_shipped_config_builds_its_env_and_algorithm(tmp_path: Path, env_id: str) -> None:
+    config = load_zoo_config("lemur", env_id, overrides=["buffer_size:2000"])
+    lemur = LEMUR(env_id, config, tmp_path / env_id, seed=0, verbose=0)
+    assert lemur.learner is not None and lemur.learner.reward_dim == len(config.teachers)
+    population = lemur._make_population()
+    assert len(population.members) == config.population.pop_size
+    assert type(population.members[0]).__name__ in ("SAC", "TwoRateSAC", "SACDiscrete")
+
+
+def test_every_zoo_file_is_valid_yaml_with_a_default_block() -> None:
+    for file in (ROOT / "zoo_configs").glob("*.yml"):
+        data = yaml.load(file.read_text(), Loader=yaml.FullLoader)
+        assert "default" in data, file

@@ -1,0 +1,108 @@
+# LEMUR hyperparameters, rl-zoo style: one block per env id, `default` shared through a YAML anchor.
+# Paper values (Appendix E, Tables "Exploration and Reward Learning" and "Multi-Objective Policy Optimization") unless a
+# comment says otherwise. `python -m sb3_lemur.train --algo lemur --env ENV` reads the env's block; -params overrides.
+default: &default
+  n_timesteps: !!float 7.5e5        # MORL-stage env steps
+  explorer_steps: !!float 1e5
+  buffer_size: !!float 1e6
+  segment_length: 50                # H
+  queries_per_session: 300          # M per teacher and session
+  total_queries: 5200               # per-teacher budget (not in the paper's tables: our choice, the top of its ablation range)
+  feedback_interval: 50000          # not in the paper's tables: our choice (15 online sessions over 7.5e5 steps)
+  query_sampler: uniform
+  eval_episodes: 1
+  checkpoint_freq: 50000
+  explorer:
+    learning_rate: !!float 3e-4
+    batch_size: 128
+  reward_model:
+    kind: weight_conditioned
+    hidden_sizes: [256, 256]
+    learning_rate: !!float 2.5e-4
+    batch_size: 64
+    kappa: 30.0
+    epochs_first: 100
+    epochs_update: 30
+  population:
+    pop_size: 6
+    exchange_every: 10000
+    update_passes: 10
+    neighborhood_size: 2
+    weight_adaptation: psa
+    delta: 0.1
+    transfer: true
+    shared_buffer: true
+    relabel: true
+    scalarization: ws
+  member:
+    learning_rate: !!float 3e-4
+    critic_learning_rate: !!float 3e-4
+    batch_size: 1024
+    gamma: 0.99
+    target_entropy_scale: 0.3
+    net_arch: [256, 256]
+
+mo-halfcheetah-v5:
+  <<: *default
+  teachers:
+    - {name: A, weights: [0.6, 0.4]}
+    - {name: B, weights: [0.4, 0.6]}
+  ref_point: [-300.0, -300.0]       # our choice, below a random policy's teacher returns (about -140)
+
+mo-hopper-v5:
+  <<: *default
+  explorer_steps: !!float 8e4
+  queries_per_session: 500
+  reward_model: {kind: weight_conditioned, hidden_sizes: [256, 256], learning_rate: !!float 3e-4, batch_size: 64, kappa: 30.0, epochs_first: 100, epochs_update: 30}
+  member: {learning_rate: !!float 3e-4, critic_learning_rate: !!float 1e-4, batch_size: 1024, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}
+  teachers:
+    - {name: A, weights: [0.8, 0.1, 0.1]}
+    - {name: B, weights: [0.3, 0.5, 0.2]}
+  ref_point: [-100.0, -100.0]
+
+mo-lunar-lander-v3:
+  <<: *default
+  n_timesteps: !!float 1e5
+  explorer_steps: !!float 5e4
+  queries_per_session: 200
+  total_queries: 2000
+  feedback_interval: 10000
+  reward_model: {kind: weight_conditioned, hidden_sizes: [256, 256], learning_rate: !!float 5e-4, batch_size: 64, kappa: 30.0, epochs_first: 100, epochs_update: 30}
+  population: {pop_size: 6, exchange_every: 5000, update_passes: 10, neighborhood_size: 2, weight_adaptation: psa, delta: 0.1, transfer: true, shared_buffer: true, relabel: true, scalarization: ws}
+  member: {learning_rate: !!float 5e-5, batch_size: 512, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}   # discrete SAC: one learning rate
+  # MO-Gymnasium's objective order is [landing/crash, shaping, main-engine fuel, side-engine fuel]; the paper lists
+  # [shaping, main, side, landing]. The weights are the paper's, applied in MO-Gymnasium's order (see README).
+  teachers:
+    - {name: A, weights: [0.6, 0.3, 0.05, 0.05]}
+    - {name: B, weights: [0.6, 0.05, 0.3, 0.05]}
+  ref_point: [-150.0, -150.0]
+
+mo-metaworld-drawer-close-v3:
+  <<: *default
+  n_timesteps: !!float 5e5
+  reward_model: {kind: weight_conditioned, hidden_sizes: [256, 256], learning_rate: !!float 1.5e-4, batch_size: 64, kappa: 30.0, epochs_first: 100, epochs_update: 30}
+  member: {learning_rate: !!float 1e-4, critic_learning_rate: !!float 1e-4, batch_size: 512, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}
+  teachers:
+    - {name: A, weights: [0.6, 0.4]}
+    - {name: B, weights: [0.4, 0.6]}
+  ref_point: [-100.0, -100.0]
+
+# The small shipped env: a real two-teacher trade-off in a couple of minutes on 2 CPU cores.
+mo-two-goal-point-v0:
+  <<: *default
+  n_timesteps: 6000
+  explorer_steps: 2000
+  buffer_size: 20000
+  segment_length: 25
+  queries_per_session: 100
+  total_queries: 300
+  feedback_interval: 2000
+  checkpoint_freq: 2000
+  explorer: {learning_rate: !!float 1e-3, batch_size: 64, learning_starts: 200, net_arch: [64, 64]}
+  reward_model: {kind: weight_conditioned, hidden_sizes: [64, 64], learning_rate: !!float 1e-3, batch_size: 64, kappa: 30.0, epochs_first: 50, epochs_update: 20}
+  population: {pop_size: 3, exchange_every: 1000, update_passes: 10, neighborhood_size: 2, weight_adaptation: psa, delta: 0.1, transfer: true, shared_buffer: true, relabel: true, scalarization: ws}
+  member: {learning_rate: !!float 1e-3, batch_size: 128, gamma: 0.99, net_arch: [64, 64]}
+  teachers:
+    - {name: A, weights: [0.8, 0.2]}
+    - {name: B, weights: [0.2, 0.8]}
+  ref_point: [-200.0, -200.0]
