@@ -15,7 +15,8 @@ from sb3_lemur.scalarization import check_weight
 
 ZOO_CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
 # The Oracle is LEMUR's pipeline on ground-truth utilities: it reads LEMUR's file, so both always share hyperparameters.
-SHARED_CONFIG_FILES = {"oracle": "lemur"}
+# The Utilitarian and Naive baselines share them too: the paper runs every baseline with LEMUR's budgets and settings.
+SHARED_CONFIG_FILES = {"oracle": "lemur", "utilitarian": "lemur", "naive": "lemur"}
 
 
 class ConfigError(ValueError):

@@ -31,6 +31,8 @@ from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
 
 CHECKPOINT = "checkpoint"
+# LEMUR's pipeline and the baselines that differ from it only in how the teachers' signals are aggregated.
+VARIANTS = ("lemur", "oracle", "utilitarian", "naive")
 STATE_FILE = "lemur.json"
 ALIGNMENT_KEYS = ("spearman", "pearson", "voc_traj", "kendall_tau", "tac")
 
@@ -50,6 +52,16 @@ def build_teacher(config: TeacherConfig, seed: int) -> ScriptedTeacher:
     return teacher
 
 
+def _without_nan(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _without_nan(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_without_nan(v) for v in value]
+    if isinstance(value, float | np.floating):
+        return None if not np.isfinite(value) else float(value)
+    return value
+
+
 class LEMUR:
     """LEMUR on Stable-Baselines3: k-NN pre-training, per-teacher reward models from preferences, a MORL/D population.
 
@@ -65,7 +77,10 @@ class LEMUR:
     :param config: the run's configuration
     :param run_dir: where everything is written
     :param seed: run seed (env, torch, numpy, teachers, queries)
-    :param oracle: train on ground-truth teacher utilities instead of learned ones
+    :param oracle: train on ground-truth teacher utilities instead of learned ones (same as ``algo="oracle"``)
+    :param algo: ``"lemur"``; ``"oracle"``; ``"utilitarian"`` (the m learned rewards, one SAC on their arithmetic mean:
+        a population of 1 at the simplex centre, no PSA or transfer); ``"naive"`` (one reward model on the union of all
+        teachers' labels, one SAC)
     :param teachers: override the scripted teachers with any :class:`Teacher` implementations (e.g. a human), in the
         order of ``config.teachers``; their ``start_step`` still comes from the config
     :param log_formats: SB3 logger formats
@@ -82,7 +97,12 @@ class LEMUR:
         teachers: list[Teacher] | None = None,
         log_formats: list[str] | None = None,
         verbose: int = 1,
+        algo: str = "lemur",
     ):
+        if algo not in VARIANTS:
+            raise ConfigError(f"unknown algo {algo!r}: use one of {', '.join(VARIANTS)}")
+        self.algo = "oracle" if oracle else algo
+        oracle = self.algo == "oracle"
         self.env_id = env_id
         self.config = config
         self.run_dir = Path(run_dir)
@@ -132,9 +152,16 @@ class LEMUR:
         if oracle:
             self.reward: Any = GroundTruthTeacherReward(self.ground_truth_weights(0))
         else:
-            self.learner = PreferenceRewardLearner(
+            learner_class: type[PreferenceRewardLearner] = PreferenceRewardLearner
+            extra: dict[str, Any] = {}
+            if self.algo == "naive":
+                from sb3_lemur.baselines.naive import PooledRewardLearner
+
+                learner_class = PooledRewardLearner
+                extra["pooled_anchor"] = np.mean([t.weights for t in config.teachers], axis=0)
+            self.learner = learner_class(
                 panel, self.env.observation_space, self.env.action_space, self.run_dir / "preferences", config.reward_model,
-                config.segment_length, make_query_sampler(config.query_sampler), seed=seed,
+                config.segment_length, make_query_sampler(config.query_sampler), seed=seed, **extra,
             )  # fmt: skip
             self.reward = self.learner.vector_reward
         self.population: MORLDPopulation | None = None
@@ -184,6 +211,7 @@ class LEMUR:
                 self._feedback([teacher.name], step)
         if self.population is not None:
             self.population.teacher_names = list(self.active)
+            self.population.objective_names = self._objective_names()
             self.population.ref_point = self._active_ref_point()
             self.population.teacher_weights = self.ground_truth_weights(step)
             self.population.set_reward_function(self.reward)
@@ -227,8 +255,12 @@ class LEMUR:
         names = [t.name for t in self.config.teachers]
         return np.asarray([self.config.ref_point[names.index(n)] for n in self.active], dtype=np.float64)
 
+    def _objective_names(self) -> list[str]:
+        return ["pooled"] if self.algo == "naive" else list(self.active)
+
     def _make_population(self) -> MORLDPopulation:
         config, pop = self.config, self.config.population
+        single = self.algo in ("utilitarian", "naive")  # one SAC on an aggregated reward
         member = config.member
         member_kwargs = dict(
             learning_rate=member.learning_rate, batch_size=member.batch_size, tau=member.tau,
@@ -246,9 +278,11 @@ class LEMUR:
             else [config.ref_point[[t.name for t in config.teachers].index(n)] for n in self.active]
         )
         population = MORLDPopulation(
-            self.env, self.reward, self.eval_env, pop_size=pop.pop_size, storage=self.buffer,
+            self.env, self.reward, self.eval_env, pop_size=1 if single else pop.pop_size, storage=self.buffer,
             exchange_every=pop.exchange_every, update_passes=pop.update_passes, neighborhood_size=pop.neighborhood_size,
-            weight_adaptation=pop.weight_adaptation, delta=pop.delta, transfer=pop.transfer, shared_buffer=pop.shared_buffer,
+            weight_adaptation=None if single else pop.weight_adaptation, delta=pop.delta,
+            transfer=pop.transfer and not single, shared_buffer=pop.shared_buffer,
+            weight_init="mean" if single else "spread", objective_names=self._objective_names(),
             relabel=pop.relabel, scalarization=pop.scalarization, eval_episodes=config.eval_episodes, gamma=member.gamma,
             teacher_weights=self.ground_truth_weights(0), teacher_names=list(self.active), ref_point=ref,
             member_kwargs=member_kwargs, seed=self.seed, log_dir=self.run_dir, log_formats=self.log_formats,
@@ -358,19 +392,24 @@ class LEMUR:
             for episode in evaluation.episodes:
                 learned = learned_rewards(self.reward, episode, population.weights[member])
                 for j, name in enumerate(self.active):
-                    predicted[name].append(learned[:, j])
+                    # The naive baseline's single pooled utility is compared with every teacher's.
+                    predicted[name].append(learned[:, j if learned.shape[1] == len(self.active) else 0])
                     true[name].append(episode.native_rewards @ truth[j])
                 policy_ids.append(member)
         return reward_alignment(predicted, true, gamma=self.config.member.gamma, policy_ids=policy_ids)
 
     def results(self) -> dict[str, Any]:
-        """The run's figures, as ``results.json`` holds them (see the README for the schema)."""
+        """The run's figures, as ``results.json`` holds them (see the README for the schema; undefined figures are
+        None, never NaN, so the file is strict JSON)."""
+        return _without_nan(self._results())
+
+    def _results(self) -> dict[str, Any]:
         population = self.population
         report = population.report() if population is not None else {}
         alignment = self.alignment()
         return {
             "env": self.env_id,
-            "algo": "oracle" if self.oracle else "lemur",
+            "algo": self.algo,
             "seed": self.seed,
             "env_steps": self.num_timesteps,
             "explorer_steps": self.explorer_timesteps,
@@ -455,7 +494,8 @@ class LEMUR:
         with open(tmp / "rng.pkl", "wb") as handle:
             pickle.dump(rng, handle)
         state = {
-            "env_id": self.env_id, "seed": self.seed, "oracle": self.oracle, "config": self.config.to_dict(),
+            "env_id": self.env_id, "seed": self.seed, "oracle": self.oracle, "algo": self.algo,
+            "config": self.config.to_dict(),
             "explorer_timesteps": self.explorer_timesteps, "num_timesteps": self.num_timesteps, "active": self.active,
             "last_feedback_step": self.last_feedback_step, "sessions": self.sessions, "wall_time_s": self.wall_time_s,
             "has_population": self.population is not None,
@@ -494,7 +534,10 @@ class LEMUR:
         checkpoint = cls.checkpoint_dir(run_dir)
         state = json.loads((checkpoint / STATE_FILE).read_text())
         config = parse_config(state["config"], where=f"{checkpoint / STATE_FILE}")
-        lemur = cls(state["env_id"], config, run_dir, state["seed"], state["oracle"], log_formats=log_formats, verbose=verbose)
+        lemur = cls(
+            state["env_id"], config, run_dir, state["seed"], state["oracle"], log_formats=log_formats, verbose=verbose,
+            algo=state.get("algo", "lemur"),
+        )  # fmt: skip
         for name in state["active"]:
             if name not in lemur.active:
                 lemur.active.append(name)

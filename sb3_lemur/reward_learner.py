@@ -99,6 +99,10 @@ class PreferenceRewardLearner:
         """Teacher ``name``'s reward model."""
         return self.trainers[name].model
 
+    def fitted_model(self, name: str) -> TeacherRewardModel | None:
+        """Teacher ``name``'s reward model once it has been fitted (what an uncertainty-based sampler needs), else None."""
+        return self.model(name) if self.fitted[name] else None
+
     def add_teacher(self, teacher: Teacher, config: RewardModelConfig | None = None) -> TeacherRewardModel:
         """Add a teacher (mid-run included): a dataset, a fresh reward model, a trainer; the vector reward grows by one.
 
@@ -147,7 +151,7 @@ class PreferenceRewardLearner:
         for name in teachers or self.teacher_names:
             teacher = self.panel[name]
             dataset = self.datasets[name]
-            model = self.model(name) if self.fitted[name] else None
+            model = self.fitted_model(name)
             first, second = self.query_sampler.sample_pairs(store, n_queries, self.segment_length, self.query_rng, model)
             chunk = self.max_queries_per_call or n_queries
             answered = 0

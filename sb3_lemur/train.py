@@ -19,9 +19,9 @@ import torch as th
 import yaml
 
 from sb3_lemur.config import ConfigError, available_algos, load_zoo_config
-from sb3_lemur.lemur import LEMUR
+from sb3_lemur.lemur import LEMUR, VARIANTS
 
-ALGOS = ("lemur", "oracle")
+ALGOS = VARIANTS
 ARGS_FILE = "args.yml"
 RESULTS_FILE = "results.json"
 
@@ -47,7 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("-P", "--progress", action="store_true", help="show progress bars")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
-    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads (default 1: small SB3 networks run fastest on one thread)"
+    )
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots at the end")
     parser.add_argument("--verbose", type=int, default=1)
     return parser
@@ -96,7 +98,7 @@ def setup(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
     run_dir.mkdir(parents=True)
     write_yaml(run_dir / "config.yml", config.to_dict())
     write_yaml(run_dir / ARGS_FILE, {**vars(args), "run_dir": str(run_dir), "n_timesteps": config.n_timesteps})
-    lemur = LEMUR(args.env, config, run_dir, seed=args.seed, oracle=args.algo == "oracle", verbose=args.verbose)
+    lemur = LEMUR(args.env, config, run_dir, seed=args.seed, algo=args.algo, verbose=args.verbose)
     return lemur, run_dir, config.n_timesteps
 
 

@@ -53,7 +53,8 @@ def random_policy_hypervolume(ref_point: list[float], teachers: np.ndarray, epis
 
 @pytest.mark.parametrize("algo", ["lemur", "oracle"])
 def test_end_to_end_learns_a_front_better_than_random(tmp_path: Path, algo: str) -> None:
-    results = train_main(["--algo", algo, "--env", ENV_ID, "-f", str(tmp_path), "--verbose", "0", "-params", *FAST])
+    verbose = "1" if algo == "oracle" else "0"  # verbose 1 logs to stdout, CSV and TensorBoard
+    results = train_main(["--algo", algo, "--env", ENV_ID, "-f", str(tmp_path), "--verbose", verbose, "-params", *FAST])
     run_dir = tmp_path / algo / f"{ENV_ID}_1"
     saved = json.loads((run_dir / "results.json").read_text())
     assert saved["env_steps"] == 4000 and saved["algo"] == algo
@@ -61,6 +62,8 @@ def test_end_to_end_learns_a_front_better_than_random(tmp_path: Path, algo: str)
     baseline = random_policy_hypervolume(saved["ref_point"], teachers)
     assert saved["hypervolume"] > 2 * baseline, (saved["hypervolume"], baseline)
     assert len(saved["front"]) == 3 and len(saved["front"][0]) == 2
+    if algo == "oracle":
+        assert list(run_dir.glob("**/events.out.tfevents.*"))
     if algo == "lemur":
         assert saved["queries_per_teacher"] == {"A": 200, "B": 200}  # M=100 at start and after 2000 steps; budget 300
         assert saved["reward_alignment"]["spearman"] > 0.5
@@ -197,3 +200,24 @@ def test_every_zoo_file_is_valid_yaml_with_a_default_block() -> None:
     for file in (ROOT / "zoo_configs").glob("*.yml"):
         data = yaml.load(file.read_text(), Loader=yaml.FullLoader)
         assert "default" in data, file
+
+
+@pytest.mark.parametrize("algo", ["utilitarian", "naive"])
+def test_single_policy_baselines_share_the_pipeline(tmp_path: Path, algo: str) -> None:
+    config = load_zoo_config(algo, ENV_ID, overrides=["n_timesteps:1000", "explorer_steps:500", "checkpoint_freq:0"])
+    lemur = LEMUR(ENV_ID, config, tmp_path / algo, seed=0, algo=algo, verbose=0)
+    lemur.learn()
+    population = lemur.population
+    assert len(population.members) == 1 and population.weight_adaptation is None and not population.transfer
+    if algo == "utilitarian":
+        # The arithmetic mean of the two teachers' learned utilities.
+        assert lemur.reward.reward_dim == 2
+        np.testing.assert_allclose(population.weights, [[0.5, 0.5]])
+    else:
+        # One reward model on the union of both teachers' labels.
+        assert lemur.reward.reward_dim == 1 and lemur.reward.teacher_names == ["pooled"]
+        assert lemur.learner.fitted["pooled"]
+    assert lemur.queries_used() == {"A": 100, "B": 100}
+    results = lemur.results()
+    assert results["algo"] == algo and len(results["front"]) == 1 and len(results["front"][0]) == 2
+    json.dumps(results, allow_nan=False)  # strict JSON: undefined figures are null

@@ -77,7 +77,11 @@ class MORLDPopulation:
     :param gamma: discount of the members and of the discounted figures
     :param teacher_weights: (m, d) ground-truth teacher weights, for reporting only
     :param teacher_names: names of the m objectives, for log keys
-    :param ref_point: (m,) hypervolume reference point of the ground-truth teacher returns, for reporting
+    :param ref_point: hypervolume reference point of the ground-truth teacher returns (one entry per teacher), for
+        reporting
+    :param objective_names: names of the m learned reward components (default: the teacher names)
+    :param weight_init: ``"spread"`` (evenly over the simplex) or ``"mean"`` (every member at its centre: the
+        Utilitarian baseline's arithmetic mean)
     :param member_kwargs: keyword arguments of every member (SB3 SAC hyperparameters); ``learning_starts`` counts
         transitions in the member's buffer (the shared one), not the member's own steps as in SB3
     :param seed: run seed; member i is seeded with seed + i
@@ -108,6 +112,8 @@ class MORLDPopulation:
         teacher_weights: np.ndarray | None = None,
         teacher_names: list[str] | None = None,
         ref_point: np.ndarray | None = None,
+        objective_names: list[str] | None = None,
+        weight_init: str = "spread",
         member_kwargs: dict[str, Any] | None = None,
         seed: int = 0,
         log_dir: str | os.PathLike | None = None,
@@ -135,12 +141,19 @@ class MORLDPopulation:
         self.eval_episodes = eval_episodes
         self.gamma = gamma
         self.teacher_weights = None if teacher_weights is None else np.asarray(teacher_weights, dtype=np.float32)
-        self.teacher_names = teacher_names or [str(j) for j in range(self.m)]
-        if len(self.teacher_names) != self.m:
-            raise ValueError(f"{len(self.teacher_names)} teacher names for a {self.m}-dim reward: give one name per objective")
+        n_teachers = self.m if self.teacher_weights is None else len(self.teacher_weights)
+        self.teacher_names = teacher_names or [str(j) for j in range(n_teachers)]
+        if len(self.teacher_names) != n_teachers:
+            raise ValueError(f"{len(self.teacher_names)} teacher names for {n_teachers} teachers: give one name per teacher")
+        self.objective_names = objective_names or (
+            self.teacher_names if n_teachers == self.m else [str(j) for j in range(self.m)]
+        )
         self.ref_point = None if ref_point is None else np.asarray(ref_point, dtype=np.float64)
-        if self.ref_point is not None and len(self.ref_point) != self.m:
-            raise ValueError(f"ref_point has {len(self.ref_point)} entries, expected {self.m} (one per teacher)")
+        if self.ref_point is not None and len(self.ref_point) != n_teachers:
+            raise ValueError(f"ref_point has {len(self.ref_point)} entries, expected {n_teachers} (one per teacher)")
+        if weight_init not in ("spread", "mean"):
+            raise ValueError(f"weight_init {weight_init!r} is unknown: use 'spread' or 'mean'")
+        self.weight_init = weight_init
         self.seed = seed
         self.verbose = verbose
         self.num_timesteps = 0
@@ -150,7 +163,7 @@ class MORLDPopulation:
         self.on_log: Callable[[Logger], None] | None = None  # adds keys to each evaluation's log record
         self.evaluations: list[MemberEvaluation] = []
         self.timings = {"train_seconds": 0.0, "eval_seconds": 0.0}
-        self.weights = initial_weights(self.m, pop_size, seed=seed)
+        self.weights = self._initial_weights()
         self.log_dir = None if log_dir is None else Path(log_dir)
         self.log_formats = log_formats or (["stdout"] if verbose else [])
         self.logger = self._make_logger(None)
@@ -176,6 +189,11 @@ class MORLDPopulation:
             self.members.append(member)
 
     # ------------------------------------------------------------------ structure
+    def _initial_weights(self) -> np.ndarray:
+        if self.weight_init == "mean":
+            return np.full((self.pop_size, self.m), 1.0 / self.m, dtype=np.float32)
+        return initial_weights(self.m, self.pop_size, seed=self.seed)
+
     def _copy_storage(self, storage: RelabelingReplayBuffer) -> RelabelingReplayBuffer:
         import copy
 
@@ -218,7 +236,9 @@ class MORLDPopulation:
         """
         self.reward_function = reward_function
         self.m = reward_function.reward_dim
-        new_weights = initial_weights(self.m, self.pop_size, self.seed) if weights is None else np.asarray(weights)
+        if len(self.objective_names) != self.m:
+            self.objective_names = [str(j) for j in range(self.m)]
+        new_weights = self._initial_weights() if weights is None else np.asarray(weights)
         for storage in self.storages:
             storage.set_reward_function(reward_function)
         self.weights = np.zeros((self.pop_size, self.m), dtype=np.float32)
@@ -359,7 +379,7 @@ class MORLDPopulation:
         logger.record("population/iteration", self.iteration)
         logger.record("population/archive_size", len(self.archive))
         for i, evaluation in enumerate(self.evaluations):
-            for j, name in enumerate(self.teacher_names):
+            for j, name in enumerate(self.objective_names):
                 logger.record(f"eval/member_{i}/learned_return_{name}", float(evaluation.learned_return[j]))
                 logger.record(f"eval/member_{i}/weight_{name}", float(self.weights[i, j]))
         report = self.report()

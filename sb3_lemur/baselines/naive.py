@@ -1,0 +1,72 @@
+"""Naive pooling (the paper's RLHF-style baseline): one reward model on the union of all teachers' labels."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch as th
+
+from sb3_lemur.preferences.datasets import PreferenceDataset
+from sb3_lemur.preferences.teachers import Teacher
+from sb3_lemur.reward_learner import PreferenceRewardLearner
+from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
+from sb3_lemur.reward_models.training import FitResult, PreferenceData, PreferenceTrainer
+
+POOLED = "pooled"
+
+
+class PooledRewardLearner(PreferenceRewardLearner):
+    """Every teacher keeps its own durable dataset, but a single reward model (``"pooled"``) is fitted on all labels
+    together, so the learned reward is one-dimensional: conflicting preferences are averaged away, which is what the
+    baseline measures.
+
+    Choice (not in the paper): the pooled model has LEMUR's architecture, conditioned on the mean of the teachers'
+    anchors (the first teacher's anchor until a second one is added would bias it, so the mean is taken over the
+    anchors given at construction via ``pooled_anchor``).
+
+    :param pooled_anchor: the anchor of the pooled model (default: the mean of the initial teachers' anchors)
+    """
+
+    def __init__(self, *args: object, pooled_anchor: np.ndarray | None = None, **kwargs: object):
+        self._pooled_anchor = pooled_anchor
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+
+    def add_teacher(self, teacher: Teacher, config: RewardModelConfig | None = None) -> TeacherRewardModel:
+        self.panel.add(teacher)
+        if POOLED not in self.trainers:
+            anchor = self._pooled_anchor if self._pooled_anchor is not None else np.asarray(teacher.anchor)
+            model_seed, trainer_seed = np.random.SeedSequence([self.seed, 1, 0]).generate_state(2)
+            with th.random.fork_rng(devices=[]):
+                th.manual_seed(int(model_seed))
+                model = TeacherRewardModel.from_spaces(
+                    self.observation_space, self.action_space, anchor, config or self.config, teacher_name=POOLED
+                ).to(self.device)
+            model.eval()
+            self.trainers[POOLED] = PreferenceTrainer(model, np.random.default_rng(int(trainer_seed)))
+            self.fitted[POOLED] = False
+            self.vector_reward.add_teacher(model)
+        model = self.trainers[POOLED].model
+        self.datasets[teacher.name] = PreferenceDataset.open_or_create(
+            self.data_dir / teacher.name, teacher.name, model.obs_dim, model.action_dim, self.segment_length
+        )
+        return model
+
+    def model(self, name: str) -> TeacherRewardModel:
+        return self.trainers[POOLED].model
+
+    def fitted_model(self, name: str) -> TeacherRewardModel | None:
+        return self.trainers[POOLED].model if self.fitted[POOLED] else None
+
+    def update(self, epochs: int | None = None, teachers: list[str] | None = None) -> dict[str, FitResult]:
+        """Fit the pooled model on the union of every teacher's labels."""
+        parts = [PreferenceData.from_dataset(d) for d in self.datasets.values() if len(d) > 0]
+        if not parts:
+            return {}
+        union = PreferenceData(*(np.concatenate([getattr(p, f) for p in parts]) for f in PreferenceData.__dataclass_fields__))
+        trainer = self.trainers[POOLED]
+        config = trainer.model.config
+        n_epochs = epochs or (config.epochs_update if self.fitted[POOLED] else config.epochs_first)
+        result = trainer.fit(union, n_epochs)
+        self.fitted[POOLED] = True
+        self.vector_reward.bump_version()
+        return {POOLED: result}
