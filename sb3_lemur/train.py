@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -18,6 +17,7 @@ from typing import Any
 import torch as th
 import yaml
 
+from sb3_lemur.atomic_io import write_atomically
 from sb3_lemur.config import ConfigError, available_algos, load_zoo_config
 from sb3_lemur.lemur import LEMUR, VARIANTS
 
@@ -63,16 +63,12 @@ def next_run_dir(log_folder: Path, algo: str, env_id: str) -> Path:
 
 
 def write_yaml(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(yaml.safe_dump(data, sort_keys=False))
-    os.replace(tmp, path)
+    write_atomically(path, yaml.safe_dump(data, sort_keys=False))
 
 
 def write_results(run_dir: Path, results: dict[str, Any]) -> Path:
     path = run_dir / RESULTS_FILE
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(results, indent=2))
-    os.replace(tmp, path)
+    write_atomically(path, json.dumps(results, indent=2, allow_nan=False))
     return path
 
 

@@ -18,6 +18,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_lemur.atomic_io import write_atomically
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.metrics.front import non_dominated_mask
 from sb3_lemur.morld.archive import ParetoArchive
@@ -414,9 +415,7 @@ class MORLDPopulation:
             "weights": self.weights.tolist(),
             "member_timesteps": [int(m.num_timesteps) for m in self.members],
         }
-        tmp = path / "population.json.tmp"
-        tmp.write_text(json.dumps(state, indent=2))
-        os.replace(tmp, path / "population.json")
+        write_atomically(path / "population.json", json.dumps(state, indent=2))
         th.save(self.archive.entries, path / "archive.pt.tmp")
         os.replace(path / "archive.pt.tmp", path / "archive.pt")
 

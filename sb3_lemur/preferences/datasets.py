@@ -53,6 +53,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_lemur.atomic_io import fsync_directory, write_atomically
 from sb3_lemur.preferences.segments import SegmentBatch
 
 FORMAT_NAME = "sb3-lemur-preferences"
@@ -68,30 +69,6 @@ _INITIAL_CAPACITY = 64
 
 class CorruptTailWarning(UserWarning):
     """Issued when opening a dataset drops a torn or corrupt tail of ``labels.bin``."""
-
-
-def _fsync_directory(directory: Path) -> None:
-    # Makes a created or renamed file's directory entry durable; not every platform can open a directory.
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def _write_atomically(path: Path, content: bytes) -> None:
-    temporary = path.with_name(path.name + ".tmp")
-    with open(temporary, "wb") as file:
-        file.write(content)
-        file.flush()
-        os.fsync(file.fileno())
-    os.replace(temporary, path)
-    _fsync_directory(path.parent)
 
 
 def _check_positive_int(value: Any, name: str) -> int:
@@ -232,7 +209,7 @@ class PreferenceDataset:
         # labels.bin first, meta.json last: meta.json is the commit point of the creation.
         with open(labels_path, "wb") as file:
             os.fsync(file.fileno())
-        _write_atomically(path / META_FILE, (json.dumps(dataset.meta, indent=2) + "\n").encode("utf-8"))
+        write_atomically(path / META_FILE, (json.dumps(dataset.meta, indent=2) + "\n").encode("utf-8"))
         return dataset
 
     @classmethod
@@ -283,7 +260,7 @@ class PreferenceDataset:
         elif not dataset.labels_path.exists():
             with open(dataset.labels_path, "wb") as file:
                 os.fsync(file.fileno())
-            _fsync_directory(path)
+            fsync_directory(path)
         dataset._load(payloads)
         dataset._file_length = valid_length
         return dataset

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
+from sb3_lemur.atomic_io import write_atomically
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.reward_models.config import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
@@ -105,7 +106,7 @@ class VectorRewardModel(TransitionReward):
         for model in self.models:
             save_teacher_model(model, path / f"{model.teacher_name}.pt")
         index = {"format": MODEL_FORMAT_VERSION, "teachers": self.teacher_names, "version": self.version}
-        _atomic_write_text(path / "vector_reward.json", json.dumps(index, indent=2))
+        write_atomically(path / "vector_reward.json", json.dumps(index, indent=2))
 
     @classmethod
     def load(
@@ -127,15 +128,6 @@ class VectorRewardModel(TransitionReward):
         vector_reward = cls(models)
         vector_reward.version = int(index.get("version", 0)) + 1
         return vector_reward
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w") as handle:
-        handle.write(text)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
 
 
 def save_teacher_model(model: TeacherRewardModel, path: str | os.PathLike) -> None:
