@@ -405,6 +405,8 @@ class LEMUR:
 
     def _results(self) -> dict[str, Any]:
         population = self.population
+        if population is not None and not population.evaluations:
+            population.evaluate()  # e.g. a run resumed after its budget was spent: evaluations are not checkpointed
         report = population.report() if population is not None else {}
         alignment = self.alignment()
         return {

@@ -113,6 +113,12 @@ def test_kill_and_resume_loses_no_label_and_respects_the_budget(tmp_path: Path) 
     assert labels_at_kill <= final_labels <= 240  # nothing lost, budget respected
     reopened = PreferenceDataset.open(run_dir / "preferences" / "A")
     assert len(reopened) == final_labels
+    # The learning curve keeps the evaluations logged before the kill.
+    import csv
+
+    with open(run_dir / "progress.csv", newline="") as handle:
+        steps = [int(float(row["population/env_steps"])) for row in csv.DictReader(handle)]
+    assert steps[0] == 500 and steps[-1] == 5000
     np.testing.assert_array_equal(np.diff(reopened.query_ids) > 0, True)
 
 
@@ -221,3 +227,19 @@ def test_single_policy_baselines_share_the_pipeline(tmp_path: Path, algo: str) -
     results = lemur.results()
     assert results["algo"] == algo and len(results["front"]) == 1 and len(results["front"][0]) == 2
     json.dumps(results, allow_nan=False)  # strict JSON: undefined figures are null
+
+
+def test_same_seed_same_run(tmp_path: Path) -> None:
+    overrides = ["n_timesteps:600", "explorer_steps:400", "population.exchange_every:300", "population.pop_size:2",
+                 "queries_per_session:30", "total_queries:60", "feedback_interval:300", "checkpoint_freq:0"]  # fmt: skip
+    outcomes = []
+    for attempt in range(2):
+        config = load_zoo_config("lemur", ENV_ID, overrides=overrides)
+        lemur = LEMUR(ENV_ID, config, tmp_path / f"run_{attempt}", seed=3, verbose=0)
+        lemur.learn()
+        labels = PreferenceDataset.open(tmp_path / f"run_{attempt}" / "preferences" / "A")
+        outcomes.append((lemur.results()["front"], labels.labels.copy(), labels.observations0.copy()))
+    (front_a, labels_a, obs_a), (front_b, labels_b, obs_b) = outcomes
+    assert front_a == front_b
+    np.testing.assert_array_equal(labels_a, labels_b)
+    np.testing.assert_array_equal(obs_a, obs_b)

@@ -20,6 +20,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_lemur.atomic_io import write_atomically
 from sb3_lemur.buffers import RelabelingReplayBuffer
+from sb3_lemur.csv_logging import ResumableCSVOutputFormat
 from sb3_lemur.metrics.front import non_dominated_mask
 from sb3_lemur.morld.archive import ParetoArchive
 from sb3_lemur.morld.evaluation import MemberEvaluation, evaluate_member, front_metrics
@@ -208,7 +209,11 @@ class MORLDPopulation:
             return Logger(folder=None, output_formats=formats)  # type: ignore[arg-type]
         folder = self.log_dir if name is None else self.log_dir / name
         formats = self.log_formats if name is None else [f for f in self.log_formats if f != "stdout"]
-        return configure(str(folder), formats)
+        logger = configure(str(folder), [f for f in formats if f != "csv"])
+        if "csv" in formats:
+            # SB3's CSV writer truncates progress.csv; a resumed run must keep the rows written before the crash.
+            logger.output_formats.append(ResumableCSVOutputFormat(folder / "progress.csv"))
+        return logger
 
     def storage_of(self, index: int) -> RelabelingReplayBuffer:
         """The buffer storage member ``index`` samples from."""

@@ -1,0 +1,233 @@
+"""Markdown tables and comparison figures over every finished run of a log tree: ``python -m sb3_lemur.report LOG_DIR``.
+
+    python -m sb3_lemur.report LOG_DIR [-o OUT.md] [--no-plots]
+
+Collects every ``results.json`` under ``LOG_DIR`` (at any depth: a train log tree ``LOG_DIR/<algo>/<env>_<n>/`` or
+an experiment tree ``LOG_DIR/<name>/seed_<s>/<algo>/<env>_1/``, see :mod:`sb3_lemur.experiment`), groups the runs by
+env and method, and writes three tables, each cell the mean ± sample standard deviation (ddof=1) over the group's runs
+(``n`` of them, one per seed):
+
+- front quality: hypervolume and sparsity of the final front;
+- reward models: the learned rewards' alignment with the teachers' true utilities (spearman, pearson, voc_traj,
+  kendall_tau, tac); ``-`` where a method learns none (the Oracle);
+- budget: MORL-stage env steps, preference queries per teacher and wall time.
+
+A method is the experiment entry's name in an experiment tree (with its algo in brackets where they differ), else the
+algo. A cell whose metric is null in some runs averages the others and says over how many, ``(n=k)``. Per env, the
+learning curves (one panel per teacher's ground-truth return and the hypervolume) and the final fronts of all methods
+are drawn side by side with :mod:`sb3_lemur.plot` into ``plots/`` beside ``OUT.md`` and linked from it. The Markdown
+goes to stdout and to ``OUT.md`` (default ``LOG_DIR/report.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+import re
+import sys
+import warnings
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_lemur import plot
+
+RESULTS_FILE = "results.json"
+ALIGNMENT_KEYS = ("spearman", "pearson", "voc_traj", "kendall_tau", "tac")
+_SEED_FOLDER = re.compile(r"^seed_\d+$")
+
+
+# ---------------------------------------------------------------------- collecting the runs
+def _method(run: plot.Run) -> str:
+    """The experiment entry's name for ``<name>/seed_<s>/<algo>/<env>_<n>``, else the algo."""
+    tree = run.path.parent.parent
+    algo = str((run.results or {}).get("algo") or run.algo)
+    if _SEED_FOLDER.match(tree.name):
+        name = tree.parent.name
+        return name if name == algo else f"{name} ({algo})"
+    return algo
+
+
+def find_runs(log_dir: str | Path) -> list[plot.Run]:
+    """Every run under ``log_dir`` with a readable ``results.json``, its ``algo`` set to its method (see the module doc).
+
+    :param log_dir: any folder above the runs
+    :return: the runs, sorted by env, method and path
+    """
+    root = Path(log_dir)
+    run_dirs = {path.parent.resolve() for path in root.rglob(RESULTS_FILE) if path.is_file()}
+    runs = []
+    # plot.load_runs reads a tree <tree>/<algo>/<run>/: call it on each tree that holds a result, keep those runs only.
+    for tree in sorted({run_dir.parent.parent for run_dir in run_dirs}):
+        for run in plot.load_runs(tree):
+            if run.path.resolve() in run_dirs and run.results is not None:
+                runs.append(dataclasses.replace(run, algo=_method(run)))
+    return sorted(runs, key=lambda run: (run.env, run.algo, str(run.path)))
+
+
+def group_runs(runs: Sequence[plot.Run]) -> dict[tuple[str, str], list[plot.Run]]:
+    """Runs keyed by (env, method), in sorted key order."""
+    groups: dict[tuple[str, str], list[plot.Run]] = {}
+    for run in runs:
+        groups.setdefault((run.env, run.algo), []).append(run)
+    return dict(sorted(groups.items()))
+
+
+# ---------------------------------------------------------------------- numbers
+def _number(value: Any) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return None
+    return float(value)
+
+
+def _decimals(value: float) -> int:
+    """Decimals that show about 4 significant digits, none for numbers of 1000 and above (3 for zero)."""
+    if value == 0:
+        return 3
+    return 0 if abs(value) >= 1000 else min(6, 3 - math.floor(math.log10(abs(value))))
+
+
+def format_number(value: float, decimals: int | None = None) -> str:
+    """``value`` with ~4 significant digits; scientific notation outside [1e-4, 1e9)."""
+    if value != 0 and not 1e-4 <= abs(value) < 1e9:
+        return f"{value:.3e}"
+    return f"{value:.{_decimals(value) if decimals is None else decimals}f}"
+
+
+def mean_std(values: Sequence[Any], n: int | None = None) -> str:
+    """``mean ± std`` (sample std, ddof=1) of the numbers among ``values``; ``-`` if none.
+
+    :param values: one per run; None and non-numbers are left out
+    :param n: the group's run count: where fewer values are numbers, ``(n=k)`` says over how many
+    :return: the cell text; a single number shows without ``± std``
+    """
+    numbers = [number for value in values if (number := _number(value)) is not None]
+    if not numbers:
+        return "-"
+    mean = float(np.mean(numbers))
+    std = float(np.std(numbers, ddof=1)) if len(numbers) > 1 else None
+    decimals = _decimals(mean) if mean == 0 or 1e-4 <= abs(mean) < 1e9 else None
+    if all(isinstance(value, int) for value in values if _number(value) is not None) and mean.is_integer():
+        decimals = 0 if std is None or std.is_integer() else 1  # counts (steps, labels): 200, not 200.0 ± 0.0
+    text = format_number(mean, decimals)
+    if std is not None:
+        text += f" ± {format_number(std, decimals)}"
+    if n is not None and len(numbers) < n:
+        text += f" (n={len(numbers)})"
+    return text
+
+
+def _queries(runs: Sequence[plot.Run]) -> str:
+    """Labels per teacher, ``A: 20 ± 0, B: ...``; ``-`` where no run asked any teacher (the Oracle)."""
+    per_run = [(run.results or {}).get("queries_per_teacher") or {} for run in runs]
+    teachers = list(dict.fromkeys(name for queries in per_run if isinstance(queries, dict) for name in queries))
+    if not teachers:
+        return "-"
+    return ", ".join(f"{name}: {mean_std([queries.get(name) for queries in per_run], len(runs))}" for name in teachers)
+
+
+def _markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(str(cell).replace("|", "\\|") for cell in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+Column = tuple[str, Callable[[list[plot.Run]], str]]
+
+
+def _metric(key: str, section: str | None = None) -> Callable[[list[plot.Run]], str]:
+    def cell(runs: list[plot.Run]) -> str:
+        if section is None:
+            values = [(run.results or {}).get(key) for run in runs]
+        else:
+            values = [((run.results or {}).get(section) or {}).get(key) for run in runs]
+        return mean_std(values, len(runs))
+
+    return cell
+
+
+FRONT_COLUMNS: list[Column] = [("hypervolume", _metric("hypervolume")), ("sparsity", _metric("sparsity"))]
+REWARD_COLUMNS: list[Column] = [(key, _metric(key, "reward_alignment")) for key in ALIGNMENT_KEYS]
+BUDGET_COLUMNS: list[Column] = [
+    ("env steps", _metric("env_steps")),
+    ("queries per teacher", _queries),
+    ("wall time (s)", _metric("wall_time_s")),
+]
+
+
+def table(groups: dict[tuple[str, str], list[plot.Run]], columns: Sequence[Column]) -> str:
+    """A Markdown table: one row per (env, method), ``n`` runs, then one cell per column.
+
+    :param groups: as :func:`group_runs` returns them
+    :param columns: (header, cell function of the group's runs)
+    """
+    rows = [[env, method, str(len(runs)), *(cell(runs) for _, cell in columns)] for (env, method), runs in groups.items()]
+    return _markdown_table(["env", "method", "n", *(header for header, _ in columns)], rows)
+
+
+# ---------------------------------------------------------------------- the report
+def draw_plots(runs: Sequence[plot.Run], out_dir: Path) -> list[Path]:
+    """Per env, learning curves and final fronts, one colour per method (:mod:`sb3_lemur.plot`'s figures)."""
+    with warnings.catch_warnings():
+        # A run without progress (e.g. cut short before its first evaluation) is simply not drawn.
+        warnings.simplefilter("ignore", UserWarning)
+        return plot.plot_learning_curves(runs, out_dir) + plot.plot_fronts(runs, out_dir)
+
+
+def render(runs: Sequence[plot.Run], log_dir: str | Path, figures: Sequence[Path] = (), base: Path | None = None) -> str:
+    """The report as Markdown.
+
+    :param runs: as :func:`find_runs` returns them
+    :param log_dir: shown in the title
+    :param figures: PNG files to link
+    :param base: folder the links are relative to (that of the Markdown file)
+    """
+    groups = group_runs(runs)
+    parts = [
+        f"# Report: {log_dir}",
+        f"{len(runs)} runs (`results.json`) in {len(groups)} groups. Cells: mean ± sample std (ddof=1) over the "
+        "group's n runs; `-`: no value (e.g. the Oracle learns no reward model); `(n=k)`: only k runs have a value.",
+        "## Front quality (ground-truth teacher returns of the final members)",
+        table(groups, FRONT_COLUMNS),
+        "## Reward models (alignment of the learned rewards with the teachers' true utilities)",
+        table(groups, REWARD_COLUMNS),
+        "## Budget",
+        table(groups, BUDGET_COLUMNS),
+    ]
+    if figures:
+        parts.append("## Figures")
+        for figure in figures:
+            link = Path(os.path.relpath(figure, base)) if base is not None else figure
+            parts.append(f"![{figure.stem}]({link.as_posix()})")
+    return "\n\n".join(parts) + "\n"
+
+
+def main(argv: list[str] | None = None) -> str:
+    parser = argparse.ArgumentParser(prog="python -m sb3_lemur.report", description=__doc__.split("\n")[0])
+    parser.add_argument("log_dir", type=Path, help="folder above the runs")
+    parser.add_argument("-o", "--out", type=Path, default=None, help="Markdown file to write (default LOG_DIR/report.md)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the learning-curve and front figures")
+    args = parser.parse_args(argv)
+    if not args.log_dir.is_dir():
+        print(f"error: log directory {args.log_dir} does not exist", file=sys.stderr)
+        raise SystemExit(2)
+    runs = find_runs(args.log_dir)
+    if not runs:
+        print(f"error: no readable {RESULTS_FILE} under {args.log_dir}: are the runs finished?", file=sys.stderr)
+        raise SystemExit(2)
+    out = args.out if args.out is not None else args.log_dir / "report.md"
+    figures = [] if args.no_plots else draw_plots(runs, out.parent / "plots")
+    markdown = render(runs, args.log_dir, figures, out.parent)
+    print(markdown, end="")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(markdown)
+    print(f"report: {out}", file=sys.stderr)
+    return markdown
+
+
+if __name__ == "__main__":
+    main()
