@@ -243,3 +243,25 @@ def test_same_seed_same_run(tmp_path: Path) -> None:
     assert front_a == front_b
     np.testing.assert_array_equal(labels_a, labels_b)
     np.testing.assert_array_equal(obs_a, obs_b)
+
+
+def test_evaluate_cli_re_evaluates_saved_members(tmp_path: Path, capsys) -> None:
+    from sb3_lemur.evaluate import main as evaluate_main
+
+    params = ["n_timesteps:500", "explorer_steps:300", "population.exchange_every:250", "queries_per_session:20"]
+    train_main(["--env", ENV_ID, "-f", str(tmp_path), "--verbose", "0", "--no-plots", "-params", *params, "total_queries:20"])
+    run_dir = tmp_path / "lemur" / f"{ENV_ID}_1"
+    results = evaluate_main([str(run_dir), "--episodes", "2"])
+    saved = json.loads((run_dir / "evaluation.json").read_text())
+    assert saved["eval_episodes"] == 2 and len(saved["front"]) == 3 and saved["hypervolume"] == results["hypervolume"]
+    assert "member 0 weight" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        evaluate_main([str(tmp_path)])
+
+
+def test_reward_learning_demo_runs(tmp_path: Path) -> None:
+    from sb3_lemur.demo import main as demo_main
+
+    summary = demo_main(["--queries", "40", "--buffer-steps", "2000", "--epochs", "10", "-f", str(tmp_path)])
+    assert set(summary["teachers"]) == {"A", "B"} and summary["teachers"]["A"]["labels"] == 40
+    assert (tmp_path / "reward_models" / "vector_reward.json").exists()
