@@ -213,12 +213,139 @@ def memory(args: argparse.Namespace) -> dict:
     }
 
 
+# Native-objective reference point for mo-halfcheetah-v5 (forward velocity return, -sum(a^2) return over 1000 steps):
+# -6000 is the worst energy return possible (|a_i| <= 1, 6 joints), so no front point is clipped on that objective.
+MORL_BASELINES_REF_POINT = np.array([-300.0, -6000.0])
+
+
+def _timed_methods(agent, names: tuple[str, ...], clock: dict[str, float]) -> None:
+    """Wrap an object's methods so the outermost call's wall time adds to ``clock["seconds"]`` (nested calls once)."""
+    for name in names:
+        method = getattr(agent, name)
+
+        def wrapper(*a, _method=method, **kw):
+            clock["depth"] += 1
+            start = time.perf_counter()
+            try:
+                return _method(*a, **kw)
+            finally:
+                clock["depth"] -= 1
+                if clock["depth"] == 0:
+                    clock["seconds"] += time.perf_counter() - start
+
+        setattr(agent, name, wrapper)
+
+
+def _mosac_native_return(agent, env, seed: int) -> list[float]:
+    """Undiscounted native vector return of one deterministic (tanh of the mean action) episode of a MOSAC actor."""
+    obs, _ = env.reset(seed=seed)
+    total, done = 0.0, False
+    while not done:
+        with th.no_grad():
+            _, _, mean = agent.actor.get_action(th.as_tensor(obs).float().unsqueeze(0).to(agent.device))
+        obs, reward, terminated, truncated, _ = env.step(mean[0].cpu().numpy())
+        total, done = total + np.asarray(reward, dtype=np.float64), terminated or truncated
+    return np.asarray(total).tolist()
+
+
 def morl_baselines(args: argparse.Namespace) -> dict:
+    """Same 6-member population (shared buffer + PSA, batch 256, same budget) against morl-baselines' MORL/D (MOSAC).
+
+    Both optimise the env's native objectives: ours gets the identity as teacher weights. Train wall time excludes
+    evaluation on both sides (theirs: time inside its members' ``train`` / ``update`` calls). Each final front is
+    one deterministic, undiscounted episode per member on a fresh env; hypervolumes use the same function and point.
+    """
     try:
-        import morl_baselines  # noqa: F401
+        import mo_gymnasium as mo_gym
+        from morl_baselines.multi_policy.morld.morld import MORLD
     except ImportError:
         return {"skipped": "morl-baselines is not installed (pip install morl-baselines)"}
-    return {"skipped": "comparison not implemented yet"}
+    import contextlib
+    import io
+
+    from sb3_lemur.morld.evaluation import front_metrics
+
+    native = np.eye(2)
+    ref = MORL_BASELINES_REF_POINT
+    steps, exchange = args.pop_steps, max(1, args.pop_steps // 6)
+    learning_starts = 1000
+    out: dict = {"budget": steps, "pop_size": 6, "exchange_every": exchange, "batch_size": 256, "ref_point": ref.tolist()}
+
+    # Ours.
+    population = MORLDPopulation(
+        make_vec_env(args.env, 1, seed=0), GroundTruthTeacherReward(native), make_mo_env(args.env), pop_size=6,
+        buffer_size=args.buffer, exchange_every=exchange, update_passes=10, transfer=False, gamma=0.99,
+        teacher_weights=native, ref_point=ref, member_kwargs=dict(batch_size=256, learning_starts=learning_starts),
+        seed=0,
+    )  # fmt: skip
+    start = time.perf_counter()
+    population.learn(steps)
+    ours_wall = time.perf_counter() - start
+    report = population.report()
+    ours = {
+        "env_steps": population.num_timesteps,
+        "train_seconds": population.timings["train_seconds"],
+        "total_seconds": ours_wall,
+        "per_s": population.num_timesteps / population.timings["train_seconds"],
+        "per_s_total": population.num_timesteps / ours_wall,
+        "front": report["front"],
+        "hypervolume": float(report["hypervolume"]),
+    }
+    out["ours"] = ours
+
+    # Theirs: first a tiny probe with weight transfer (the issue reports a crash there), then the matched run.
+    quiet = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(quiet):
+            probe = MORLD(
+                mo_gym.make(args.env), policy_name="MOSAC", pop_size=6, exchange_every=20, shared_buffer=True,
+                sharing_mechanism=["transfer"], weight_adaptation_method="PSA", gamma=0.99, seed=0, log=False,
+                policy_args=dict(batch_size=256, buffer_size=1000, learning_starts=10),
+            )  # fmt: skip
+            probe.train(40, mo_gym.make(args.env, max_episode_steps=5), ref_point=ref, checkpoints=False)
+        out["transfer_probe"] = "ok"
+    except Exception as error:  # noqa: BLE001 - reported, not fatal
+        out["transfer_probe"] = f"crashed: {type(error).__name__}: {error}"
+    clock = {"seconds": 0.0, "depth": 0}
+    try:
+        with contextlib.redirect_stdout(quiet):
+            theirs_model = MORLD(
+                mo_gym.make(args.env), policy_name="MOSAC", pop_size=6, exchange_every=exchange, shared_buffer=True,
+                sharing_mechanism=[], update_passes=10, weight_adaptation_method="PSA", gamma=0.99, seed=0, log=False,
+                policy_args=dict(batch_size=256, buffer_size=args.buffer, learning_starts=learning_starts),
+            )  # fmt: skip
+            for member in theirs_model.population:
+                _timed_methods(member.wrapped, ("train", "update"), clock)
+            start = time.perf_counter()
+            theirs_model.train(steps, mo_gym.make(args.env), ref_point=ref, checkpoints=False)
+            theirs_wall = time.perf_counter() - start
+        eval_env = mo_gym.make(args.env)
+        front = [_mosac_native_return(member.wrapped, eval_env, seed=10_000) for member in theirs_model.population]
+        eval_env.close()
+        theirs = {
+            "env_steps": int(theirs_model.global_step),
+            "train_seconds": clock["seconds"],
+            "total_seconds": theirs_wall,
+            "per_s": theirs_model.global_step / clock["seconds"],
+            "per_s_total": theirs_model.global_step / theirs_wall,
+            "front": front,
+            "hypervolume": front_metrics(np.asarray(front), ref)["hypervolume"],
+        }
+        out["theirs"] = theirs
+        out["ratio"] = ours["per_s"] / theirs["per_s"]
+        out["ratio_total"] = ours["per_s_total"] / theirs["per_s_total"]
+    except Exception as error:  # noqa: BLE001 - reported, not fatal
+        out["theirs"] = {"crashed": f"{type(error).__name__}: {error}"}
+    out["notes"] = (
+        "Both: shared buffer, PSA, no weight transfer, 10 update passes, learning_starts 1000 (population steps), "
+        "gamma 0.99, 256x256 nets, one gradient step per env step, same buffer size. Differences: theirs is CleanRL-style "
+        "MOSAC (vector critic, q_lr 1e-3, actor updated twice every 2 steps) vs SB3 SAC (scalar critic on the "
+        "scalarised reward, lr 3e-4); their weights are equally spaced and PSA-adapted on discounted returns of 5 "
+        "stochastic eval episodes (their train wall time includes their eval; per_s excludes it), ours on 1 "
+        "deterministic episode. Fronts: one deterministic undiscounted episode per final member, native objectives "
+        "(forward velocity return, -sum(a^2) return)."
+    )
+    return out
 
 
 def main() -> None:
