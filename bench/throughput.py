@@ -341,7 +341,7 @@ def morl_baselines(args: argparse.Namespace) -> dict:
         "gamma 0.99, 256x256 nets, one gradient step per env step, same buffer size. Differences: theirs is CleanRL-style "
         "MOSAC (vector critic, q_lr 1e-3, actor updated twice every 2 steps) vs SB3 SAC (scalar critic on the "
         "scalarised reward, lr 3e-4); their weights are equally spaced and PSA-adapted on discounted returns of 5 "
-        "stochastic eval episodes (their train wall time includes their eval; per_s excludes it), ours on 1 "
+        "stochastic eval episodes per member per turn (total_seconds includes it, per_s does not), ours on 1 "
         "deterministic episode. Fronts: one deterministic undiscounted episode per final member, native objectives "
         "(forward velocity return, -sum(a^2) return)."
     )
