@@ -265,3 +265,11 @@ def test_reward_learning_demo_runs(tmp_path: Path) -> None:
     summary = demo_main(["--queries", "40", "--buffer-steps", "2000", "--epochs", "10", "-f", str(tmp_path)])
     assert set(summary["teachers"]) == {"A", "B"} and summary["teachers"]["A"]["labels"] == 40
     assert (tmp_path / "reward_models" / "vector_reward.json").exists()
+
+
+def test_without_pretraining_the_first_session_waits_for_segments(tmp_path: Path) -> None:
+    overrides = ["n_timesteps:1000", "explorer_steps:0", "population.exchange_every:500", "checkpoint_freq:0"]
+    lemur = LEMUR(ENV_ID, load_zoo_config("lemur", ENV_ID, overrides=overrides), tmp_path / "run", seed=0, verbose=0)
+    lemur.learn()
+    assert lemur.explorer_timesteps == 0
+    assert lemur.last_feedback_step == 500 and lemur.queries_used() == {"A": 100, "B": 100}
