@@ -1,0 +1,30 @@
+# Paper ablation 'teacher_added' on MO-Cheetah (mo-halfcheetah-v5; teachers A=[0.6, 0.4], B=[0.4, 0.6] unless a run
+# overrides them).
+# Teacher-added ablation: a third teacher C=[0.5, 0.5] joins at MORL step 400000 (of 750000); the reference point
+# covers all three teachers from the start.
+#
+# Paper budget: every run uses zoo_configs/lemur.yml's mo-halfcheetah-v5 block (7.5e5 MORL steps, 1e5
+# pre-training steps, 5200 queries per teacher) and changes only the keys in its params; 5 seeds (0-4).
+#
+#   python -m sb3_lemur.experiment experiments/ablation_teacher_added.yml --max-procs 5
+#   python -m sb3_lemur.report logs/ablation_teacher_added
+#
+# Small budget (a smoke test, minutes per run, not the paper's numbers): the runner has no command-line
+# overrides (-f only moves the log folder), so budgets live in each run's params. Either run
+#
+#   python -m sb3_lemur.experiment experiments/ablations_small.yml
+#
+# which holds every ablation at a small budget with 1 seed, or copy this file, set `seeds: [0]` and a new
+# log_dir, and prepend to every run's params (later overrides win, so keep the ablation's own keys last):
+#
+#   "n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000",
+#   "total_queries:900", "member.batch_size:256", "checkpoint_freq:5000"
+#
+# Values tied to the budget (query totals, join and change steps) need scaling too; ablations_small.yml does.
+#
+# -f LOG_DIR sends the runs elsewhere; invoking the runner again skips finished runs and resumes killed ones.
+log_dir: logs/ablation_teacher_added
+seeds: [0, 1, 2, 3, 4]
+threads_per_run: 1
+runs:
+  - {name: teacher_added, algo: lemur, env: mo-halfcheetah-v5, params: ["teachers:[{name: A, weights: [0.6, 0.4]}, {name: B, weights: [0.4, 0.6]}, {name: C, weights: [0.5, 0.5], start_step: 400000}]", "ref_point:[-300.0, -300.0, -300.0]"]}

@@ -1,0 +1,134 @@
+"""The shipped experiment files: each parses and validates as the runner would, and says what it claims. No training."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from sb3_lemur import experiment
+from sb3_lemur.config import load_zoo_config
+
+EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
+FILES = sorted(EXPERIMENTS.glob("*.yml"))
+ABLATIONS = sorted(EXPERIMENTS.glob("ablation_*.yml"))
+SMALL = EXPERIMENTS / "ablations_small.yml"
+CHEETAH = "mo-halfcheetah-v5"
+FAMILIES = (
+    "components", "label_noise", "query_budget", "query_length", "query_sampling", "reward_model", "conflict",
+    "overlapping", "more_teachers", "teacher_added", "nonstationary",
+)  # fmt: skip
+
+
+def configs(path: Path) -> dict[str, tuple[experiment.RunEntry, object]]:
+    """Each run's entry and its validated zoo config with the run's params, by run name."""
+    parsed = experiment.load_experiment(path)
+    return {run.name: (run, load_zoo_config(run.algo, run.env, run.conf_file, list(run.params))) for run in parsed.runs}
+
+
+def test_the_files_are_there():
+    assert {p.stem for p in ABLATIONS} == {f"ablation_{family}" for family in FAMILIES}
+    assert SMALL.is_file()
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.name)
+def test_every_file_validates_and_names_every_run(path):
+    parsed = experiment.load_experiment(path)  # the runner's own validation, zoo config and overrides included
+    assert parsed.runs
+    raw = yaml.safe_load(path.read_text())
+    assert all("name" in run for run in raw["runs"]), "give every run an explicit name"
+    for run in parsed.runs:  # and again by hand, as train would
+        load_zoo_config(run.algo, run.env, run.conf_file, list(run.params))
+
+
+@pytest.mark.parametrize("path", ABLATIONS, ids=lambda p: p.name)
+def test_ablations_run_at_the_paper_budget_with_5_seeds(path):
+    parsed = experiment.load_experiment(path)
+    assert parsed.default_log_dir() == Path("logs") / path.stem
+    zoo = load_zoo_config("lemur", CHEETAH)
+    for run, config in configs(path).values():
+        assert run.env == CHEETAH and run.seeds == (0, 1, 2, 3, 4)
+        assert (config.n_timesteps, config.explorer_steps or zoo.explorer_steps) == (zoo.n_timesteps, zoo.explorer_steps)
+        assert config.member.batch_size == zoo.member.batch_size
+        assert config.ref_point is not None and len(config.ref_point) == len(config.teachers)
+    text = path.read_text()
+    assert "ablations_small.yml" in text and "n_timesteps:20000" in text  # the documented small-budget override
+
+
+def weights(config) -> list[list[float]]:
+    return [t.weights for t in config.teachers]
+
+
+def test_the_ablations_vary_what_they_claim():
+    c = configs(EXPERIMENTS / "ablation_components.yml")
+    assert c["no_shared_buffer"][1].population.shared_buffer is False
+    assert c["no_relabel"][1].population.relabel is False
+    assert c["no_pretraining"][1].explorer_steps == 0
+    assert c["lemur"][1] == load_zoo_config("lemur", CHEETAH)
+
+    c = configs(EXPERIMENTS / "ablation_label_noise.yml")
+    assert sorted({t.eps for _, cfg in c.values() for t in cfg.teachers}) == [0.0, 0.05, 0.10, 0.15]
+    assert all(len({t.eps for t in cfg.teachers}) == 1 and weights(cfg) == [[0.6, 0.4], [0.4, 0.6]] for _, cfg in c.values())
+
+    c = configs(EXPERIMENTS / "ablation_query_budget.yml")
+    assert sorted(cfg.total_queries for _, cfg in c.values()) == [260, 1300, 2600, 5200]
+    assert all(cfg.queries_per_session == min(300, cfg.total_queries) for _, cfg in c.values())
+
+    c = configs(EXPERIMENTS / "ablation_query_length.yml")
+    assert sorted(cfg.segment_length for _, cfg in c.values()) == [1, 35, 50]
+    c = configs(EXPERIMENTS / "ablation_query_sampling.yml")
+    assert sorted(cfg.query_sampler for _, cfg in c.values()) == ["entropy", "uniform"]
+    c = configs(EXPERIMENTS / "ablation_reward_model.yml")
+    assert sorted(cfg.reward_model.kind for _, cfg in c.values()) == ["ensemble", "weight_conditioned"]
+
+    c = configs(EXPERIMENTS / "ablation_conflict.yml")
+    levels = {"medium": [[0.6, 0.4], [0.4, 0.6]], "hard": [[0.75, 0.25], [0.25, 0.75]], "harder": [[0.9, 0.1], [0.1, 0.9]]}
+    for level, expected in levels.items():
+        for algo in ("lemur", "oracle"):
+            run, cfg = c[f"{level}_{algo}"]
+            assert run.algo == algo and weights(cfg) == expected
+    c = configs(EXPERIMENTS / "ablation_overlapping.yml")
+    assert {run.algo for run, _ in c.values()} == {"lemur", "oracle"}
+    assert all(weights(cfg) == [[0.55, 0.45], [0.45, 0.55]] for _, cfg in c.values())
+
+    c = configs(EXPERIMENTS / "ablation_more_teachers.yml")
+    assert weights(c["teachers_3"][1]) == [[0.6, 0.4], [0.4, 0.6], [0.5, 0.5]]
+    assert weights(c["teachers_4"][1]) == [[0.6, 0.4], [0.4, 0.6], [0.5, 0.5], [0.8, 0.2]]
+    assert c["teachers_4"][1].ref_point == [-300.0] * 4
+
+    ((_, cfg),) = configs(EXPERIMENTS / "ablation_teacher_added.yml").values()
+    assert [t.start_step for t in cfg.teachers] == [0, 0, 400_000] and cfg.teachers[2].weights == [0.5, 0.5]
+    assert cfg.ref_point == [-300.0] * 3
+
+    ((_, cfg),) = configs(EXPERIMENTS / "ablation_nonstationary.yml").values()
+    assert cfg.teachers[0].schedule == [[200_000, [0.3, 0.7]]] and cfg.teachers[1].schedule == []
+
+
+def test_the_small_file_runs_every_ablation_at_a_small_budget():
+    small = configs(SMALL)
+    expected = {f"{path.stem.removeprefix('ablation_')}.{run.name}" for path in ABLATIONS
+                for run in experiment.load_experiment(path).runs}  # fmt: skip
+    # the same runs, except that the query budgets are scaled to the small budget (and named by their value)
+    budgets = {name for name in small if name.startswith("query_budget.")}
+    assert set(small) - budgets == {name for name in expected if not name.startswith("query_budget.")}
+    assert sorted(small[name][1].total_queries for name in budgets) == [45, 225, 450, 900]
+    for name, (run, cfg) in small.items():
+        assert run.seeds == (0,) and run.env == CHEETAH
+        assert cfg.n_timesteps == 20_000 and cfg.population.exchange_every == 2500 and cfg.feedback_interval == 5000
+        assert cfg.member.batch_size == 256 and cfg.total_queries <= 900
+        assert cfg.explorer_steps == (0 if name == "components.no_pretraining" else 5000)
+        assert all(t.start_step < cfg.n_timesteps for t in cfg.teachers)
+        assert all(step < cfg.n_timesteps for t in cfg.teachers for step, _ in t.schedule)
+
+
+def test_dry_run_prints_every_run_and_touches_nothing(tmp_path, capsys):
+    path = EXPERIMENTS / "ablation_conflict.yml"
+    log = tmp_path / "logs"
+    assert experiment.main([str(path), "-f", str(log), "--dry-run"]) == []
+    out = capsys.readouterr().out
+    for level in ("medium", "hard", "harder"):
+        for algo in ("lemur", "oracle"):
+            assert f"{level}_{algo}" in out
+    assert out.count(" start ") == 6 * 5 and "--algo oracle" in out and "-params teachers:[" in out
+    assert not log.exists()
