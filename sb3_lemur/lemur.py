@@ -24,8 +24,9 @@ from sb3_lemur.exploration import make_explorer, pretrain
 from sb3_lemur.metrics.alignment import reward_alignment
 from sb3_lemur.morld.evaluation import learned_rewards
 from sb3_lemur.morld.members import check_sac_action_space
-from sb3_lemur.morld.population import MORLDPopulation, _PopulationProgress
+from sb3_lemur.morld.population import MORLDPopulation, PopulationProgress
 from sb3_lemur.preferences.query_sampling import make_query_sampler
+from sb3_lemur.preferences.segments import valid_segment_starts
 from sb3_lemur.preferences.teachers import ScriptedTeacher, Teacher, TeacherPanel, WeightSchedule
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
@@ -241,8 +242,6 @@ class LEMUR:
         self.last_feedback_step = step
 
     def _segments_available(self) -> bool:
-        from sb3_lemur.preferences.segments import valid_segment_starts
-
         return len(valid_segment_starts(self.buffer, self.config.segment_length)[0]) > 0
 
     def _budget_left(self) -> bool:
@@ -330,7 +329,7 @@ class LEMUR:
                 from tqdm.rich import tqdm
 
                 bar = tqdm(total=target, initial=self.num_timesteps, desc="LEMUR MORL/D")
-                callbacks.append(_PopulationProgress(bar))
+                callbacks.append(PopulationProgress(bar))
             try:
                 while self.num_timesteps < target:
                     self._due_events()

@@ -11,7 +11,7 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
-from sb3_lemur.metrics.front import cardinality, discounted_return, expected_utility, hypervolume, pareto_front, sparsity
+from sb3_lemur.metrics.front import cardinality, discounted_return, expected_utility, hypervolume, sparsity
 from sb3_lemur.reward_models.base import TransitionReward
 
 
@@ -185,6 +185,5 @@ __all__ = [
     "evaluate_member",
     "front_metrics",
     "learned_rewards",
-    "pareto_front",
     "run_episodes",
 ]

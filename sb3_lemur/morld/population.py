@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import sys
@@ -32,7 +33,7 @@ from sb3_lemur.scalarization import check_weight
 WEIGHT_ADAPTATIONS = ("psa", None)
 
 
-class _PopulationProgress(BaseCallback):
+class PopulationProgress(BaseCallback):
     """Advances one progress bar over the whole population's environment steps."""
 
     def __init__(self, bar: Any) -> None:
@@ -197,8 +198,6 @@ class MORLDPopulation:
         return initial_weights(self.m, self.pop_size, seed=self.seed)
 
     def _copy_storage(self, storage: RelabelingReplayBuffer) -> RelabelingReplayBuffer:
-        import copy
-
         clone = copy.deepcopy(storage)  # __getstate__ drops the reward function
         clone.set_reward_function(self.reward_function)
         return clone
@@ -267,7 +266,7 @@ class MORLDPopulation:
             from tqdm.rich import tqdm
 
             bar = tqdm(total=int(total_timesteps), desc="MORL/D")
-            callbacks.append(_PopulationProgress(bar))
+            callbacks.append(PopulationProgress(bar))
         try:
             while self.num_timesteps < target:
                 if not self.train_turn(min(self.exchange_every, target - self.num_timesteps), CallbackList(callbacks)):

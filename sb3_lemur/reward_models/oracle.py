@@ -22,6 +22,9 @@ class GroundTruthTeacherReward(TransitionReward):
 
     def __init__(self, teacher_weights: np.ndarray | list[list[float]]):
         super().__init__()
+        self._set_matrix(teacher_weights)
+
+    def _set_matrix(self, teacher_weights: np.ndarray | list[list[float]]) -> None:
         rows = np.atleast_2d(np.asarray(teacher_weights, dtype=np.float64))
         self.teacher_weights = np.stack(
             [check_weight(row, rows.shape[1], name=f"teacher weight {i}") for i, row in enumerate(rows)]
@@ -57,9 +60,5 @@ class GroundTruthTeacherReward(TransitionReward):
 
         :param teacher_weights: (m, d)
         """
-        rows = np.atleast_2d(np.asarray(teacher_weights, dtype=np.float64))
-        self.teacher_weights = np.stack(
-            [check_weight(row, rows.shape[1], name=f"teacher weight {i}") for i, row in enumerate(rows)]
-        )
-        self._matrix = th.as_tensor(self.teacher_weights, dtype=th.float32)
+        self._set_matrix(teacher_weights)
         self.bump_version()

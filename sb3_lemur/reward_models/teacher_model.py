@@ -179,10 +179,12 @@ class TeacherRewardModel(nn.Module):
         x = self.features(observations, actions, next_observations)
         if not self.is_weight_conditioned:
             return th.stack([member(x).squeeze(-1) for member in self.members])
+        return (self._objectives(x, conditioning) @ self.anchor).unsqueeze(0)
+
+    def _objectives(self, x: th.Tensor, conditioning: th.Tensor | None) -> th.Tensor:
         w = self.anchor if conditioning is None else conditioning
         w = th.broadcast_to(w.to(x.dtype), (*x.shape[:-1], self.native_dim))
-        objectives = self.members[0](th.cat([x, w], dim=-1))
-        return (objectives @ self.anchor).unsqueeze(0)
+        return self.members[0](th.cat([x, w], dim=-1))
 
     def forward(
         self,
@@ -200,9 +202,7 @@ class TeacherRewardModel(nn.Module):
         """The weight-conditioned model's prediction of the native objective vector at the anchor, (..., d)."""
         if not self.is_weight_conditioned:
             raise ValueError("an ensemble reward model predicts utilities only, not native objectives")
-        x = self.features(observations, actions, next_observations)
-        w = th.broadcast_to(self.anchor, (*x.shape[:-1], self.native_dim))
-        return self.members[0](th.cat([x, w], dim=-1))
+        return self._objectives(self.features(observations, actions, next_observations), None)
 
     def sample_conditionings(self, n: int, rng: np.random.Generator) -> th.Tensor:
         """Training-time conditioning weights w ~ Dirichlet(kappa * anchor), shape (n, d).
