@@ -10,13 +10,18 @@ from typing import Any
 import numpy as np
 import yaml
 
+from sb3_lemur.baselines.settings import EnvelopeConfig, FPbRLConfig, MORALConfig, PPOConfig
 from sb3_lemur.reward_models.config import RewardModelConfig
 from sb3_lemur.scalarization import check_weight
 
 ZOO_CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
-# The Oracle is LEMUR's pipeline on ground-truth utilities: it reads LEMUR's file, so both always share hyperparameters.
-# The Utilitarian and Naive baselines share them too: the paper runs every baseline with LEMUR's budgets and settings.
-SHARED_CONFIG_FILES = {"oracle": "lemur", "utilitarian": "lemur", "naive": "lemur"}
+# A zoo file may start from another one: ``base_config: lemur`` makes every env block of ``lemur.yml`` the starting point of
+# the same env's block here (the paper runs every baseline with LEMUR's budgets and settings, so the baselines' files
+# hold only what differs, and cannot drift from LEMUR's). ``all_envs`` is merged into every env block after the base.
+# ``default`` is only a holder of YAML anchors (``<<: *default``), never an env.
+BASE_KEY = "base_config"
+ALL_ENVS_KEY = "all_envs"
+DEFAULT_KEY = "default"
 
 
 class ConfigError(ValueError):
@@ -111,6 +116,10 @@ class LemurConfig:
     :param n_envs: parallel training envs
     :param env_kwargs: env constructor arguments
     :param device: torch device
+    :param envelope: Envelope Q-learning (PbMORL on discrete actions)
+    :param ppo: PPO (FPbRL on continuous actions)
+    :param fpbrl: FPbRL's welfare settings
+    :param moral: MORAL's expert, AIRL and active-learning settings
     """
 
     n_timesteps: int = 750_000
@@ -133,6 +142,10 @@ class LemurConfig:
     population: PopulationConfig = field(default_factory=PopulationConfig)
     member: MemberConfig = field(default_factory=MemberConfig)
     explorer: ExplorerConfig = field(default_factory=ExplorerConfig)
+    envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    fpbrl: FPbRLConfig = field(default_factory=FPbRLConfig)
+    moral: MORALConfig = field(default_factory=MORALConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (what ``config.yml`` holds)."""
@@ -144,6 +157,10 @@ _SECTIONS = {
     "population": PopulationConfig,
     "member": MemberConfig,
     "explorer": ExplorerConfig,
+    "envelope": EnvelopeConfig,
+    "ppo": PPOConfig,
+    "fpbrl": FPbRLConfig,
+    "moral": MORALConfig,
 }
 _INT_KEYS = {"n_timesteps", "explorer_steps", "buffer_size", "feedback_interval", "checkpoint_freq", "total_queries"}
 
@@ -248,6 +265,56 @@ def apply_overrides(values: dict[str, Any], overrides: list[str]) -> dict[str, A
     return values
 
 
+def deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``update`` merged in: mappings recursively, every other value replaced.
+
+    :param base: the starting mapping (not modified)
+    :param update: the values that win
+    """
+    merged = copy.deepcopy(base)
+    for key, value in (update or {}).items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = deep_merge(merged[key], value)
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
+
+
+def zoo_config_file(algo: str) -> Path:
+    """``zoo_configs/<algo>.yml``."""
+    return ZOO_CONFIG_DIR / f"{algo}.yml"
+
+
+def read_zoo_file(file: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, dict[str, Any]]:
+    """Every env block of a zoo file, resolved: YAML anchors, then ``base_config`` and ``all_envs`` merged in.
+
+    :param file: the YAML file
+    :return: env id -> block
+    :raises ConfigError: for a missing file, a base that does not exist or a cycle of bases
+    """
+    file = Path(file).resolve()
+    if file in _seen:
+        raise ConfigError(f"{file.name}: base_config cycle through {' -> '.join(p.name for p in (*_seen, file))}")
+    if not file.exists():
+        raise ConfigError(f"config file {file} not found: pass -conf FILE or use one of {available_algos()}")
+    with open(file) as handle:
+        data = yaml.load(handle, Loader=yaml.FullLoader) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{file.name} must map env ids to blocks of keys")
+    base_name = data.pop(BASE_KEY, None)
+    data.pop(DEFAULT_KEY, None)
+    all_envs = data.pop(ALL_ENVS_KEY, None) or {}
+    blocks: dict[str, dict[str, Any]] = {}
+    if base_name is not None:
+        base_file = file.parent / f"{base_name}.yml"
+        if not base_file.exists():
+            raise ConfigError(f"{file.name}: base_config {base_name!r} has no file {base_file}")
+        blocks = read_zoo_file(base_file, (*_seen, file))
+    for env_id in sorted(set(blocks) | set(data)):
+        blocks[env_id] = deep_merge(deep_merge(blocks.get(env_id, {}), all_envs), data.get(env_id) or {})
+    return blocks
+
+
 def load_zoo_config(algo: str, env_id: str, path: str | Path | None = None, overrides: list[str] | None = None) -> LemurConfig:
     """Read ``zoo_configs/<algo>.yml`` (or ``path``), take the env's block, apply overrides, validate.
 
@@ -256,28 +323,22 @@ def load_zoo_config(algo: str, env_id: str, path: str | Path | None = None, over
     :param path: explicit config file (rl-zoo's ``-conf``)
     :param overrides: ``key:value`` overrides
     """
-    file = Path(path) if path is not None else ZOO_CONFIG_DIR / f"{SHARED_CONFIG_FILES.get(algo, algo)}.yml"
-    if not file.exists():
-        raise ConfigError(f"config file {file} not found: pass -conf FILE or use one of {available_algos()}")
-    with open(file) as handle:
-        data = yaml.load(handle, Loader=yaml.FullLoader) or {}
-    if env_id not in data:
-        envs = sorted(k for k in data if k != "default")
-        raise ConfigError(f"{file} has no block for env {env_id!r}: configured envs are {', '.join(envs)}")
-    values = apply_overrides(data[env_id] or {}, overrides or [])
+    file = Path(path) if path is not None else zoo_config_file(algo)
+    blocks = read_zoo_file(file)
+    if env_id not in blocks:
+        raise ConfigError(f"{file.name} has no block for env {env_id!r}: configured envs are {', '.join(sorted(blocks))}")
+    values = apply_overrides(blocks[env_id], overrides or [])
     return parse_config(values, where=f"{file.name} [{env_id}]")
 
 
 def available_algos() -> list[str]:
     """Algorithms with a shipped zoo config."""
-    return sorted({p.stem for p in ZOO_CONFIG_DIR.glob("*.yml")} | set(SHARED_CONFIG_FILES))
+    return sorted(p.stem for p in ZOO_CONFIG_DIR.glob("*.yml"))
 
 
 def configured_envs(algo: str) -> list[str]:
-    """Env ids configured in ``zoo_configs/<algo>.yml``."""
-    with open(ZOO_CONFIG_DIR / f"{SHARED_CONFIG_FILES.get(algo, algo)}.yml") as handle:
-        data = yaml.load(handle, Loader=yaml.FullLoader) or {}
-    return sorted(k for k in data if k != "default")
+    """Env ids configured in ``zoo_configs/<algo>.yml`` (its base's included)."""
+    return sorted(read_zoo_file(zoo_config_file(algo)))
 
 
 def teacher_matrix(config: LemurConfig) -> np.ndarray:

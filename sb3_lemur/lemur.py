@@ -88,6 +88,8 @@ class LEMUR:
     :param verbose: 0 or 1
     """
 
+    ALGOS: tuple[str, ...] = VARIANTS
+
     def __init__(
         self,
         env_id: str,
@@ -100,8 +102,8 @@ class LEMUR:
         verbose: int = 1,
         algo: str = "lemur",
     ):
-        if algo not in VARIANTS:
-            raise ConfigError(f"unknown algo {algo!r}: use one of {', '.join(VARIANTS)}")
+        if algo not in type(self).ALGOS:
+            raise ConfigError(f"unknown algo {algo!r} for {type(self).__name__}: use one of {', '.join(type(self).ALGOS)}")
         self.algo = "oracle" if oracle else algo
         oracle = self.algo == "oracle"
         self.env_id = env_id
@@ -149,23 +151,65 @@ class LEMUR:
             verbose=0,
         )  # fmt: skip
         panel = TeacherPanel([self.teacher(name) for name in self.active])
-        self.learner: PreferenceRewardLearner | None = None
-        if oracle:
-            self.reward: Any = GroundTruthTeacherReward(self.ground_truth_weights(0))
-        else:
-            learner_class: type[PreferenceRewardLearner] = PreferenceRewardLearner
-            extra: dict[str, Any] = {}
-            if self.algo == "naive":
-                from sb3_lemur.baselines.naive import PooledRewardLearner
-
-                learner_class = PooledRewardLearner
-                extra["pooled_anchor"] = np.mean([t.weights for t in config.teachers], axis=0)
-            self.learner = learner_class(
-                panel, self.env.observation_space, self.env.action_space, self.run_dir / "preferences", config.reward_model,
-                config.segment_length, make_query_sampler(config.query_sampler), seed=seed, **extra,
-            )  # fmt: skip
-            self.reward = self.learner.vector_reward
+        self.learner: PreferenceRewardLearner | None
+        self.reward: Any
+        self.learner, self.reward = self._make_reward_source(panel)
         self.population: MORLDPopulation | None = None
+
+    # ------------------------------------------------------------------ hooks of the baselines built on this pipeline
+    def _make_reward_source(self, panel: TeacherPanel) -> tuple[PreferenceRewardLearner | None, Any]:
+        """The reward learner (None for the Oracle) and the vector reward the policies optimise.
+
+        :param panel: the teachers active at step 0
+        """
+        if self.oracle:
+            return None, GroundTruthTeacherReward(self.ground_truth_weights(0))
+        config = self.config
+        learner_class: type[PreferenceRewardLearner] = PreferenceRewardLearner
+        extra: dict[str, Any] = {}
+        if self.algo == "naive":
+            from sb3_lemur.baselines.naive import PooledRewardLearner
+
+            learner_class = PooledRewardLearner
+            extra["pooled_anchor"] = np.mean([t.weights for t in config.teachers], axis=0)
+        learner = learner_class(
+            panel, self.env.observation_space, self.env.action_space, self.run_dir / "preferences", config.reward_model,
+            config.segment_length, make_query_sampler(config.query_sampler), seed=self.seed, **extra,
+        )  # fmt: skip
+        return learner, learner.vector_reward
+
+    def _pre_morl_stage(self) -> None:
+        """Work between pre-training and the MORL stage (MORAL's experts and AIRL); resumable: called again after a
+        restart until the population exists."""
+
+    def _after_turn(self) -> None:
+        """Called after every MORL turn (e.g. FPbRL refreshes its GGF weights)."""
+
+    def _feedback_interval(self) -> int:
+        """MORL steps between feedback sessions."""
+        return self.config.feedback_interval
+
+    def _extra_state(self) -> dict[str, Any]:
+        """JSON-able counters of a subclass, saved in the checkpoint's state file."""
+        return {}
+
+    def _save_extra(self, directory: Path) -> None:
+        """Write a subclass's files into the checkpoint folder being built.
+
+        :param directory: the new checkpoint folder
+        """
+
+    def _restore_extra(self, state: dict[str, Any], checkpoint: Path) -> None:
+        """Restore what :meth:`_extra_state` and :meth:`_save_extra` wrote (called by :meth:`load`, before the
+        population is rebuilt).
+
+        :param state: the saved state file's contents
+        :param checkpoint: the checkpoint folder
+        """
+
+    def _extra_results(self) -> dict[str, Any]:
+        """A subclass's additional ``results.json`` entries."""
+        return {}
 
     def _entropy_kwargs(self) -> dict[str, Any]:
         explorer = self.config.explorer
@@ -316,6 +360,7 @@ class LEMUR:
                 self.explorer_timesteps = int(self.explorer.num_timesteps)
                 self.save()
             if self.population is None:
+                self._pre_morl_stage()
                 self.explorer = None  # its buffer lives on in the population
                 self.population = self._make_population()
             # Stage 1: the first feedback session (and for teachers that joined while the run was down).
@@ -336,6 +381,7 @@ class LEMUR:
                     steps = min(self.population.exchange_every, target - self.num_timesteps)
                     if not self.population.train_turn(steps, CallbackList(list(callbacks))):
                         break
+                    self._after_turn()
                     if config.checkpoint_freq > 0 and self.num_timesteps - self.last_checkpoint_step >= config.checkpoint_freq:
                         self.save()
             finally:
@@ -362,7 +408,7 @@ class LEMUR:
                 # Without pre-training the first session waits until the buffer holds one segment per query.
                 if self._segments_available():
                     self._feedback(list(self.active), step)
-            elif step - self.last_feedback_step >= self.config.feedback_interval:
+            elif step - self.last_feedback_step >= self._feedback_interval():
                 self._feedback(list(self.active), step)
 
     # ------------------------------------------------------------------ logging and results
@@ -378,6 +424,16 @@ class LEMUR:
             for key in ALIGNMENT_KEYS:
                 logger.record(f"alignment/{key}", self.last_alignment[key])
 
+    def _learned_utility(self, learned: np.ndarray, teacher_index: int) -> np.ndarray:
+        """Teacher ``teacher_index``'s learned utility along an episode, from the learned vector reward (T, m).
+
+        The Naive baseline's single pooled utility stands for every teacher's.
+
+        :param learned: (T, m) learned vector rewards
+        :param teacher_index: position of the teacher among the active ones
+        """
+        return learned[:, teacher_index if learned.shape[1] == len(self.active) else 0]
+
     def alignment(self) -> dict[str, Any] | None:
         """Reward-alignment metrics of the learned models on the last evaluation episodes (None for the Oracle)."""
         population = self.population
@@ -391,8 +447,7 @@ class LEMUR:
             for episode in evaluation.episodes:
                 learned = learned_rewards(self.reward, episode, population.weights[member])
                 for j, name in enumerate(self.active):
-                    # The naive baseline's single pooled utility is compared with every teacher's.
-                    predicted[name].append(learned[:, j if learned.shape[1] == len(self.active) else 0])
+                    predicted[name].append(self._learned_utility(learned, j))
                     true[name].append(episode.native_rewards @ truth[j])
                 policy_ids.append(member)
         return reward_alignment(predicted, true, gamma=self.config.member.gamma, policy_ids=policy_ids)
@@ -428,6 +483,7 @@ class LEMUR:
             "weights": report.get("weights"),
             "reward_alignment": None if alignment is None else {k: alignment[k] for k in ALIGNMENT_KEYS},
             "success_rate": report.get("success_rate"),
+            **self._extra_results(),
         }  # fmt: skip
 
     # ------------------------------------------------------------------ use
@@ -477,10 +533,11 @@ class LEMUR:
         tmp, final, old = run_dir / f"{CHECKPOINT}.tmp", run_dir / CHECKPOINT, run_dir / f"{CHECKPOINT}.old"
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
-        if self.population is None:
+        if self.population is None and self.explorer is not None:
             self.explorer.save(tmp / "explorer.zip")
-        else:
+        elif self.population is not None:
             self.population.save(tmp / "population")
+        self._save_extra(tmp)
         if self.learner is not None:
             self.learner.save_models(tmp / "reward_models")
         save_to_pkl(tmp / "buffer.pkl", self.buffer)
@@ -500,6 +557,7 @@ class LEMUR:
             "explorer_timesteps": self.explorer_timesteps, "num_timesteps": self.num_timesteps, "active": self.active,
             "last_feedback_step": self.last_feedback_step, "sessions": self.sessions, "wall_time_s": self.wall_time_s,
             "has_population": self.population is not None,
+            "extra": self._extra_state(),
         }  # fmt: skip
         (tmp / STATE_FILE).write_text(json.dumps(state, indent=2))
         for file in tmp.rglob("*"):
@@ -535,6 +593,11 @@ class LEMUR:
         checkpoint = cls.checkpoint_dir(run_dir)
         state = json.loads((checkpoint / STATE_FILE).read_text())
         config = parse_config(state["config"], where=f"{checkpoint / STATE_FILE}")
+        algo = state.get("algo", "lemur")
+        if algo not in cls.ALGOS:
+            from sb3_lemur.algorithms import algorithm_class
+
+            cls = algorithm_class(algo)  # a run of a baseline restores as that baseline
         lemur = cls(
             state["env_id"], config, run_dir, state["seed"], state["oracle"], log_formats=log_formats, verbose=verbose,
             algo=state.get("algo", "lemur"),
@@ -553,13 +616,14 @@ class LEMUR:
         lemur.last_feedback_step = state["last_feedback_step"]
         lemur.sessions = state["sessions"]
         lemur.wall_time_s = state["wall_time_s"]
+        lemur._restore_extra(state.get("extra", {}), checkpoint)
         if lemur.learner is not None and (checkpoint / "reward_models").exists():
             lemur.learner.load_models(checkpoint / "reward_models")
         if state["has_population"]:
             lemur.explorer = None
             lemur.population = lemur._make_population()
             lemur.population.load_members(checkpoint / "population")
-        else:
+        elif (checkpoint / "explorer.zip").exists():
             from sb3_lemur.exploration import KNNStateEntropyReward
 
             explorer = type(lemur.explorer).load(checkpoint / "explorer.zip", env=lemur.env, device=config.device)

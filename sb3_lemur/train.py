@@ -18,10 +18,11 @@ import torch as th
 import yaml
 
 from sb3_lemur.atomic_io import write_atomically
+from sb3_lemur.algorithms import ALGORITHMS, algorithm_class
 from sb3_lemur.config import ConfigError, available_algos, load_zoo_config
-from sb3_lemur.lemur import LEMUR, VARIANTS
+from sb3_lemur.lemur import LEMUR
 
-ALGOS = VARIANTS
+ALGOS = tuple(ALGORITHMS)
 ARGS_FILE = "args.yml"
 RESULTS_FILE = "results.json"
 
@@ -94,7 +95,7 @@ def setup(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
     run_dir.mkdir(parents=True)
     write_yaml(run_dir / "config.yml", config.to_dict())
     write_yaml(run_dir / ARGS_FILE, {**vars(args), "run_dir": str(run_dir), "n_timesteps": config.n_timesteps})
-    lemur = LEMUR(args.env, config, run_dir, seed=args.seed, algo=args.algo, verbose=args.verbose)
+    lemur = algorithm_class(args.algo)(args.env, config, run_dir, seed=args.seed, algo=args.algo, verbose=args.verbose)
     return lemur, run_dir, config.n_timesteps
 
 

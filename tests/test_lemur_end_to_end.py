@@ -202,10 +202,18 @@ def test_every_shipped_config_builds_its_env_and_algorithm(tmp_path: Path, env_i
     assert type(population.members[0]).__name__ in ("SAC", "TwoRateSAC", "SACDiscrete")
 
 
-def test_every_zoo_file_is_valid_yaml_with_a_default_block() -> None:
-    for file in (ROOT / "zoo_configs").glob("*.yml"):
+def test_every_zoo_file_validates_for_every_env_and_baselines_inherit_lemur() -> None:
+    lemur_envs = configured_envs("lemur")
+    for file in sorted((ROOT / "zoo_configs").glob("*.yml")):
         data = yaml.load(file.read_text(), Loader=yaml.FullLoader)
-        assert "default" in data, file
+        assert "default" in data or data.get("base_config") == "lemur", file
+        for env_id in configured_envs(file.stem):
+            config = load_zoo_config(file.stem, env_id)
+            if file.stem != "lemur" and env_id in lemur_envs:
+                # The baselines share LEMUR's teachers, segment length, env-step and explorer budgets (Appendix F).
+                reference = load_zoo_config("lemur", env_id)
+                for key in ("teachers", "segment_length", "n_timesteps", "explorer_steps", "ref_point", "member"):
+                    assert getattr(config, key) == getattr(reference, key), (file.name, env_id, key)
 
 
 @pytest.mark.parametrize("algo", ["utilitarian", "naive"])

@@ -88,7 +88,7 @@ mo-metaworld-drawer-close-v3:
   ref_point: [-100.0, -100.0]
 
 # The small shipped env: a real two-teacher trade-off in a couple of minutes on 2 CPU cores.
-mo-two-goal-point-v0:
+mo-two-goal-point-v0: &two_goal_point
   <<: *default
   n_timesteps: 6000
   explorer_steps: 2000
@@ -106,3 +106,7 @@ mo-two-goal-point-v0:
     - {name: A, weights: [0.8, 0.2]}
     - {name: B, weights: [0.2, 0.8]}
   ref_point: [-200.0, -200.0]
+
+# Its discrete-action twin (9 velocities): SAC-discrete members, for the discrete paths (Envelope, SAC-discrete) in tests.
+mo-two-goal-point-discrete-v0:
+  <<: *two_goal_point

@@ -1,15 +1,24 @@
-"""The shipped envs, registered with Gymnasium: ``mo-two-goal-point-v0`` and ``mo-metaworld-drawer-close-v3``."""
+"""The shipped envs, registered with Gymnasium: ``mo-two-goal-point-v0``, its discrete-action twin and
+``mo-metaworld-drawer-close-v3``."""
 
 import gymnasium as gym
 
 from sb3_lemur.envs.two_goal_point import TwoGoalPointEnv
 
 TWO_GOAL_POINT_ID = "mo-two-goal-point-v0"
+TWO_GOAL_POINT_DISCRETE_ID = "mo-two-goal-point-discrete-v0"
 MO_METAWORLD_DRAWER_CLOSE_ID = "mo-metaworld-drawer-close-v3"
 
 # Guarded so that a re-import (or a reload) does not re-register and warn.
 if TWO_GOAL_POINT_ID not in gym.registry:
     gym.register(id=TWO_GOAL_POINT_ID, entry_point="sb3_lemur.envs.two_goal_point:TwoGoalPointEnv", max_episode_steps=100)
+if TWO_GOAL_POINT_DISCRETE_ID not in gym.registry:
+    gym.register(
+        id=TWO_GOAL_POINT_DISCRETE_ID,
+        entry_point="sb3_lemur.envs.two_goal_point:TwoGoalPointEnv",
+        max_episode_steps=100,
+        kwargs={"discrete": True},
+    )
 if MO_METAWORLD_DRAWER_CLOSE_ID not in gym.registry:
     # A string entry point, so that metaworld is imported only when the env is made.
     gym.register(
@@ -19,4 +28,4 @@ if MO_METAWORLD_DRAWER_CLOSE_ID not in gym.registry:
         kwargs={"task": "drawer-close-v3", "max_episode_steps": 500},
     )
 
-__all__ = ["MO_METAWORLD_DRAWER_CLOSE_ID", "TWO_GOAL_POINT_ID", "TwoGoalPointEnv"]
+__all__ = ["MO_METAWORLD_DRAWER_CLOSE_ID", "TWO_GOAL_POINT_DISCRETE_ID", "TWO_GOAL_POINT_ID", "TwoGoalPointEnv"]

@@ -17,6 +17,8 @@ START = np.array([0.0, -0.6], dtype=np.float64)
 STEP_SIZE = 0.1
 START_NOISE = 0.05
 HORIZON = 100
+# The discrete variant's 9 actions: every velocity in {-1, 0, 1}^2, row-major from (-1, -1) to (1, 1).
+DISCRETE_VELOCITIES = np.array([[x, y] for x in (-1.0, 0.0, 1.0) for y in (-1.0, 0.0, 1.0)], dtype=np.float64)
 
 
 def _move(position: np.ndarray, action: np.ndarray) -> np.ndarray:
@@ -43,7 +45,11 @@ class TwoGoalPointEnv(gym.Env):
     per coordinate, moving each coordinate towards ``c`` as fast as the action box allows is optimal for any discount
     (``optimal_action``); ``pareto_front`` simulates that policy.
 
+    ``discrete=True`` (registered as ``mo-two-goal-point-discrete-v0``) replaces the velocity box by 9 actions, every
+    velocity in {-1, 0, 1}^2: a fast discrete-action env for SAC-discrete and Envelope Q-learning.
+
     :param render_mode: None or ``"rgb_array"`` (a small numpy-drawn image)
+    :param discrete: Discrete(9) actions instead of the velocity box
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
@@ -52,12 +58,17 @@ class TwoGoalPointEnv(gym.Env):
     horizon: ClassVar[int] = HORIZON
     image_size: ClassVar[int] = 64
 
-    def __init__(self, render_mode: str | None = None) -> None:
+    def __init__(self, render_mode: str | None = None, discrete: bool = False) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r} is not supported: use None or 'rgb_array'")
         self.render_mode = render_mode
         self.observation_space = spaces.Box(low=-1.0, high=1.0, shape=(2,), dtype=np.float32)
-        self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(2,), dtype=np.float32)
+        self.discrete = bool(discrete)
+        self.action_space: spaces.Space = (
+            spaces.Discrete(len(DISCRETE_VELOCITIES))
+            if self.discrete
+            else spaces.Box(low=-1.0, high=1.0, shape=(2,), dtype=np.float32)
+        )
         self.reward_space = spaces.Box(low=-8.0, high=0.0, shape=(2,), dtype=np.float32)
         self.reward_dim = 2
         self._position = START.copy()
@@ -78,10 +89,14 @@ class TwoGoalPointEnv(gym.Env):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool, bool, dict[str, Any]]:
         """Move the point and return the two-objective reward of the new position.
 
-        :param action: velocity in [-1, 1]^2 (clipped)
+        :param action: velocity in [-1, 1]^2 (clipped), or an index into ``DISCRETE_VELOCITIES`` when discrete
         :return: observation, vector reward (2,) float32, terminated (always False), truncated, info
         """
-        self._position = _move(self._position, np.asarray(action, dtype=np.float64).reshape(2))
+        if self.discrete:
+            velocity = DISCRETE_VELOCITIES[int(np.asarray(action).reshape(-1)[0])]
+        else:
+            velocity = np.asarray(action, dtype=np.float64).reshape(2)
+        self._position = _move(self._position, velocity)
         self._steps += 1
         reward = _native_reward(self._position).astype(np.float32)
         return self._position.astype(np.float32), reward, False, self._steps >= self.horizon, {}

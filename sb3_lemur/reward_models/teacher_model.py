@@ -168,6 +168,7 @@ class TeacherRewardModel(nn.Module):
         actions: th.Tensor,
         next_observations: th.Tensor | None = None,
         conditioning: th.Tensor | None = None,
+        projection: th.Tensor | None = None,
     ) -> th.Tensor:
         """Per-member utilities, shape (K, ...) with K = 1 for the weight-conditioned model.
 
@@ -175,11 +176,15 @@ class TeacherRewardModel(nn.Module):
         :param actions: (..., action_dim)
         :param next_observations: (..., obs_dim) or None
         :param conditioning: native-objective weights broadcastable to (..., d); defaults to the anchor
+        :param projection: the weights that turn the predicted objectives into a utility, broadcastable to (..., d);
+            defaults to the anchor (a model shared by several teachers projects each label on its own teacher's weight)
         """
         x = self.features(observations, actions, next_observations)
         if not self.is_weight_conditioned:
             return th.stack([member(x).squeeze(-1) for member in self.members])
-        return (self._objectives(x, conditioning) @ self.anchor).unsqueeze(0)
+        if projection is None:
+            return (self._objectives(x, conditioning) @ self.anchor).unsqueeze(0)
+        return (self._objectives(x, conditioning) * projection.to(x.dtype)).sum(-1).unsqueeze(0)
 
     def _objectives(self, x: th.Tensor, conditioning: th.Tensor | None) -> th.Tensor:
         w = self.anchor if conditioning is None else conditioning
@@ -204,14 +209,18 @@ class TeacherRewardModel(nn.Module):
             raise ValueError("an ensemble reward model predicts utilities only, not native objectives")
         return self._objectives(self.features(observations, actions, next_observations), None)
 
-    def sample_conditionings(self, n: int, rng: np.random.Generator) -> th.Tensor:
+    def sample_conditionings(self, n: int, rng: np.random.Generator, anchors: th.Tensor | None = None) -> th.Tensor:
         """Training-time conditioning weights w ~ Dirichlet(kappa * anchor), shape (n, d).
 
         :param n: how many
         :param rng: the run's generator
+        :param anchors: (n, d) one anchor per draw (a model shared by several teachers); default: the model's anchor
         """
-        alpha = np.maximum(self.config.kappa * self.anchor.cpu().numpy().astype(np.float64), DIRICHLET_FLOOR)
-        return th.as_tensor(rng.dirichlet(alpha, size=n), dtype=th.float32, device=self.device)
+        if anchors is None:
+            alpha = np.maximum(self.config.kappa * self.anchor.cpu().numpy().astype(np.float64), DIRICHLET_FLOOR)
+            return th.as_tensor(rng.dirichlet(alpha, size=n), dtype=th.float32, device=self.device)
+        alphas = np.maximum(self.config.kappa * anchors.cpu().numpy().astype(np.float64), DIRICHLET_FLOOR)
+        return th.as_tensor(np.stack([rng.dirichlet(a) for a in alphas]), dtype=th.float32, device=self.device)
 
     def segment_returns(
         self,
@@ -219,14 +228,18 @@ class TeacherRewardModel(nn.Module):
         actions: th.Tensor,
         next_observations: th.Tensor | None = None,
         conditioning: th.Tensor | None = None,
+        projection: th.Tensor | None = None,
     ) -> th.Tensor:
         """Summed per-member utilities of segments: (K, B) from (B, H, ...) inputs.
 
         :param conditioning: (B, d) per-segment weights (broadcast over H) or None for the anchor
+        :param projection: (B, d) per-segment utility weights or None for the anchor
         """
         if conditioning is not None:
             conditioning = conditioning[:, None, :]
-        return self.member_utilities(observations, actions, next_observations, conditioning).sum(-1)
+        if projection is not None:
+            projection = projection[:, None, :]
+        return self.member_utilities(observations, actions, next_observations, conditioning, projection).sum(-1)
 
     @th.no_grad()
     def preference_probabilities(

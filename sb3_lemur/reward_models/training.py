@@ -90,11 +90,14 @@ class PreferenceTrainer:
         arrays += [data.observations1, data.actions1, data.next_observations1, data.labels]
         return [th.as_tensor(np.array(a, dtype=np.float32), device=device) for a in arrays]
 
-    def fit(self, data: PreferenceData, epochs: int) -> FitResult:
+    def fit(self, data: PreferenceData, epochs: int, anchors: np.ndarray | None = None) -> FitResult:
         """Train for ``epochs`` passes over all labelled pairs, minibatches of ``config.batch_size``.
 
         :param data: the teacher's labelled pairs
         :param epochs: number of epochs (100 for the first fit, 30 for online updates in the paper)
+        :param anchors: (N, d) the weight of the teacher who gave each label, for one weight-conditioned model fitted on
+            several teachers' labels (PbMORL-naive): each label is conditioned on, and projected with, its own teacher's
+            weight; None uses the model's anchor for every label
         """
         start = time.perf_counter()
         n = len(data)
@@ -105,6 +108,11 @@ class PreferenceTrainer:
             np.concatenate([data.observations0, data.observations1]), np.concatenate([data.actions0, data.actions1])
         )
         obs0, act0, next0, obs1, act1, next1, labels = self._tensors(data)
+        label_anchors = None
+        if anchors is not None:
+            if not model.is_weight_conditioned or len(anchors) != n:
+                raise ValueError("per-label anchors need a weight-conditioned model and one anchor row per label")
+            label_anchors = th.as_tensor(np.asarray(anchors, dtype=np.float32), device=model.device)
         batch_size = model.config.batch_size
         model.train()
         loss_sum, correct, counted = 0.0, 0, 0
@@ -113,9 +121,10 @@ class PreferenceTrainer:
             loss_sum, correct, counted = 0.0, 0, 0
             for begin in range(0, n, batch_size):
                 idx = order[begin : begin + batch_size]
-                cond = model.sample_conditionings(len(idx), self.rng) if model.is_weight_conditioned else None
-                r0 = model.segment_returns(obs0[idx], act0[idx], next0[idx], cond)
-                r1 = model.segment_returns(obs1[idx], act1[idx], next1[idx], cond)
+                rows = None if label_anchors is None else label_anchors[idx]
+                cond = model.sample_conditionings(len(idx), self.rng, rows) if model.is_weight_conditioned else None
+                r0 = model.segment_returns(obs0[idx], act0[idx], next0[idx], cond, rows)
+                r1 = model.segment_returns(obs1[idx], act1[idx], next1[idx], cond, rows)
                 loss = bradley_terry_loss(r0, r1, labels[idx])
                 self.optimizer.zero_grad()
                 loss.backward()

@@ -1,0 +1,194 @@
+"""PbMORL (Mu et al., 2025) extended to several teachers, as the LEMUR paper's Appendix F runs it.
+
+PbMORL learns a d-dim reward over the *native objectives* from pairwise preferences given under a weight, and optimises
+a multi-objective policy over those objectives: Envelope Q-learning (Yang et al., 2019) on discrete actions, MORL/D on
+continuous ones (the paper's only structural substitution). Its reward model is LEMUR's weight-conditioned MLP
+f(s, a, w) -> R^d. Each teacher answers every query under its own fixed weight vector (its anchor), as in LEMUR.
+
+- ``pbmorl_naive``: one shared model over the pooled labels of all teachers; each label is conditioned on (Dirichlet
+  draws around) and projected with the weight of the teacher who gave it.
+- ``pbmorl_utilitarian``: one model per teacher, trained on that teacher's labels only; the d-dim reward is their
+  uniform average.
+
+Choices where the paper is silent:
+
+- At relabelling time every model is conditioned on a fixed weight, so the d-dim reward is a function of the transition
+  and the model version (cached by the buffer, and a plain vector as Envelope's target needs): the utilitarian variant
+  conditions each model on its own teacher's anchor (LEMUR's convention), the naive one conditions its shared model on
+  the mean of the teachers' anchors (the Naive baseline's convention).
+- The population's weights live on the d-simplex of native objectives; the front is still reported in ground-truth
+  teacher-utility space, like every method's.
+- Query budget: the paper's table gives PbMORL 300 queries per session in total, split across the teachers; the zoo
+  configs set ``queries_per_session`` (and ``total_queries``) per teacher to that split.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+
+from sb3_lemur.baselines.naive import POOLED, PooledRewardLearner
+from sb3_lemur.lemur import LEMUR
+from sb3_lemur.morld.population import MORLDPopulation
+from sb3_lemur.preferences.query_sampling import make_query_sampler
+from sb3_lemur.preferences.teachers import TeacherPanel
+from sb3_lemur.reward_learner import PreferenceRewardLearner
+from sb3_lemur.reward_models.base import TransitionReward
+from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
+from sb3_lemur.reward_models.training import FitResult, PreferenceData
+
+VARIANTS = ("pbmorl_naive", "pbmorl_utilitarian")
+
+
+class NativeObjectiveReward(TransitionReward):
+    """The d-dim learned reward over native objectives: the mean of weight-conditioned models' predicted objectives.
+
+    Each model is conditioned on a fixed weight (its own anchor, or ``conditioning`` when given), so the output is
+    cacheable.
+
+    :param models: weight-conditioned teacher reward models (all predicting the same d objectives)
+    :param conditioning: (d,) a fixed conditioning weight for every model; None conditions each on its anchor
+    """
+
+    def __init__(self, models: list[TeacherRewardModel], conditioning: np.ndarray | None = None):
+        super().__init__()
+        self.models: list[TeacherRewardModel] = []
+        self.conditioning = None if conditioning is None else th.as_tensor(np.asarray(conditioning, dtype=np.float32))
+        for model in models:
+            self.add_teacher(model)
+
+    @property
+    def reward_dim(self) -> int:
+        if not self.models:
+            raise ValueError("NativeObjectiveReward has no model yet: add a teacher first")
+        return self.models[0].native_dim
+
+    def add_teacher(self, model: TeacherRewardModel) -> None:
+        """Average one more model in (cached values become stale).
+
+        :param model: a weight-conditioned model with the same objectives as the others
+        """
+        if not model.is_weight_conditioned:
+            raise ValueError("PbMORL needs weight-conditioned reward models: set reward_model.kind: weight_conditioned")
+        if self.models and model.native_dim != self.models[0].native_dim:
+            raise ValueError(f"model of {model.teacher_name!r} predicts {model.native_dim} objectives, not {self.reward_dim}")
+        self.models.append(model)
+        self.bump_version()
+
+    def __call__(
+        self,
+        observations: th.Tensor,
+        actions: th.Tensor,
+        next_observations: th.Tensor,
+        native_rewards: th.Tensor | None = None,
+        member_weights: th.Tensor | None = None,
+    ) -> th.Tensor:
+        device = self.models[0].device
+        obs, act, nxt = (x.to(device, th.float32) for x in (observations, actions, next_observations))
+        with th.no_grad():
+            predictions = []
+            for model in self.models:
+                x = model.features(obs, act, nxt)
+                cond = None if self.conditioning is None else self.conditioning.to(device)
+                predictions.append(model._objectives(x, cond))
+            return th.stack(predictions).mean(0).to(observations.device)
+
+
+class PbMORLUtilitarianLearner(PreferenceRewardLearner):
+    """One weight-conditioned model per teacher (LEMUR's), exposed as their uniform average over native objectives."""
+
+    def add_teacher(self, teacher: Any, config: Any = None) -> TeacherRewardModel:
+        if not isinstance(self.vector_reward, NativeObjectiveReward):
+            self.vector_reward = NativeObjectiveReward([])  # type: ignore[assignment]
+        return super().add_teacher(teacher, config)
+
+
+class PbMORLNaiveLearner(PooledRewardLearner):
+    """One weight-conditioned model fitted on every teacher's labels, each label under its own teacher's weight."""
+
+    def add_teacher(self, teacher: Any, config: Any = None) -> TeacherRewardModel:
+        if not isinstance(self.vector_reward, NativeObjectiveReward):
+            conditioning = self._pooled_anchor if self._pooled_anchor is not None else np.asarray(teacher.anchor)
+            self.vector_reward = NativeObjectiveReward([], conditioning=conditioning)  # type: ignore[assignment]
+        return super().add_teacher(teacher, config)
+
+    def update(self, epochs: int | None = None, teachers: list[str] | None = None) -> dict[str, FitResult]:
+        """Fit the shared model on the union of the labels, each projected on its teacher's anchor."""
+        names = [name for name, dataset in self.datasets.items() if len(dataset) > 0]
+        if not names:
+            return {}
+        parts = [PreferenceData.from_dataset(self.datasets[name]) for name in names]
+        union = PreferenceData(*(np.concatenate([getattr(p, f) for p in parts]) for f in PreferenceData.__dataclass_fields__))
+        anchors = np.concatenate(
+            [np.repeat(np.asarray(self.panel[name].anchor, dtype=np.float32)[None], len(p), axis=0) for name, p in zip(names, parts)]
+        )
+        trainer = self.trainers[POOLED]
+        config = trainer.model.config
+        n_epochs = epochs or (config.epochs_update if self.fitted[POOLED] else config.epochs_first)
+        result = trainer.fit(union, n_epochs, anchors=anchors)
+        self.fitted[POOLED] = True
+        self.vector_reward.bump_version()
+        return {POOLED: result}
+
+
+class PbMORL(LEMUR):
+    """PbMORL-naive / PbMORL-utilitarian on LEMUR's pipeline (same explorer, teachers, query schedule, checkpoints).
+
+    The learned reward is d-dim (native objectives, see the module docstring); MORL/D (continuous actions) or
+    :class:`~sb3_lemur.baselines.envelope.EnvelopePopulation` (discrete actions) optimises it.
+
+    :param algo: ``"pbmorl_naive"`` or ``"pbmorl_utilitarian"``; other parameters as :class:`LEMUR`
+    """
+
+    ALGOS = VARIANTS
+
+    def __init__(self, *args: Any, algo: str = "pbmorl_naive", **kwargs: Any):
+        super().__init__(*args, algo=algo, **kwargs)
+
+    def _make_reward_source(self, panel: TeacherPanel) -> tuple[PreferenceRewardLearner, TransitionReward]:
+        config = self.config
+        if config.reward_model.kind != "weight_conditioned":
+            raise ValueError("PbMORL's reward model is weight-conditioned: set reward_model.kind: weight_conditioned")
+        args = (
+            panel, self.env.observation_space, self.env.action_space, self.run_dir / "preferences", config.reward_model,
+            config.segment_length, make_query_sampler(config.query_sampler),
+        )  # fmt: skip
+        learner: PreferenceRewardLearner
+        if self.algo == "pbmorl_naive":
+            anchor = np.mean([t.weights for t in config.teachers], axis=0)
+            learner = PbMORLNaiveLearner(*args, seed=self.seed, pooled_anchor=anchor)
+        else:
+            learner = PbMORLUtilitarianLearner(*args, seed=self.seed)
+        return learner, learner.vector_reward
+
+    def _objective_names(self) -> list[str]:
+        return [f"objective_{i}" for i in range(self.reward.reward_dim)]
+
+    def _learned_utility(self, learned: np.ndarray, teacher_index: int) -> np.ndarray:
+        """A teacher's learned utility is its anchor applied to the learned native objectives."""
+        return learned @ np.asarray(self.teacher(self.active[teacher_index]).anchor, dtype=np.float32)
+
+    def _make_population(self) -> Any:
+        if not isinstance(self.env.action_space, spaces.Discrete):
+            return super()._make_population()  # MORL/D over the d native objectives
+        from sb3_lemur.baselines.envelope import EnvelopePopulation
+
+        config = self.config
+        population = EnvelopePopulation(
+            env=self.env, reward_function=self.reward, eval_env=self.eval_env, pop_size=config.population.pop_size,
+            storage=self.buffer, exchange_every=config.population.exchange_every, eval_episodes=config.eval_episodes,
+            gamma=config.member.gamma, teacher_weights=self.ground_truth_weights(0), teacher_names=list(self.active),
+            ref_point=self._active_ref_point(), objective_names=self._objective_names(),
+            envelope_kwargs=asdict(config.envelope), seed=self.seed, log_dir=self.run_dir, log_formats=self.log_formats,
+            verbose=self.verbose,
+        )  # fmt: skip
+        population.on_log = self._log_extras
+        self.buffer._weight = None
+        return population
+
+
+__all__ = ["NativeObjectiveReward", "PbMORL", "PbMORLNaiveLearner", "PbMORLUtilitarianLearner"]
