@@ -1,6 +1,7 @@
 """Run a grid of training runs from a YAML experiment file, resumably: one ``sb3_lemur.train`` process per run and seed.
 
     python -m sb3_lemur.experiment FILE.yml [-f LOG_DIR] [--max-procs N] [--threads-per-run T] [--dry-run]
+                                   [--backend {local,ray}] [--ray-address ADDRESS]
 
 The file lists the runs; every (run entry, seed) pair is one ``python -m sb3_lemur.train`` subprocess::
 
@@ -8,6 +9,8 @@ The file lists the runs; every (run entry, seed) pair is one ``python -m sb3_lem
     seeds: [0, 1]                    # optional: default [0]
     threads_per_run: 1               # optional: torch / OpenMP threads per run (default 1); --threads-per-run wins
     max_procs: 2                     # optional: runs at a time (default 1); --max-procs wins
+    backend: local                   # optional: local (default) or ray; --backend wins
+    ray_address: auto                # optional: ray.init's address with backend ray; --ray-address wins
     runs:
       - {algo: lemur, env: mo-two-goal-point-v0, params: ["n_timesteps:2000"], name: lemur_small}
       - {algo: oracle, env: mo-two-goal-point-v0, params: {n_timesteps: 2000}, seeds: [0, 1, 2]}
@@ -30,6 +33,22 @@ At the end it prints a table (run, seed, status ``done`` / ``skipped`` / ``resum
 and exits with status 1 if a run failed (2 for an invalid file). ``--dry-run`` prints what each run would do, and the
 command, without touching the disk. Per-run plots are not drawn; ``python -m sb3_lemur.report LOG_DIR`` draws the
 comparison figures and tables over every run.
+
+Backends (only the dispatch differs: both plan the runs the same way and carry each out with :func:`execute`):
+
+- ``local`` (default): a pool of ``max_procs`` threads on this machine, each waiting on its train subprocess.
+- ``ray`` (``pip install 'sb3-lemur[ray]'``): every (run, seed) to carry out is one Ray task that asks for
+  ``threads_per_run`` CPUs and runs the same train command as a subprocess on its worker, so runs stay separate,
+  resumable processes. ``max_procs`` bounds the tasks in flight (Ray may run fewer while the cluster is busy); the
+  outcomes are gathered as they finish, into the same table and exit status. ``--ray-address`` is passed to
+  ``ray.init(address=...)``: left out, a local Ray is started for the invocation and shut down after it (one already
+  initialised in this process, e.g. by a calling script, is used as it is); ``auto`` joins the cluster that ``ray start``
+  runs on this machine; ``ray://HOST:10001`` a remote one. Planning (skip / resume / start) happens on this machine and
+  the workers write the runs into the same log tree, so on a cluster the log dir **must be on a filesystem every node
+  shares**, at the same path (it is made absolute here). The subprocess uses this machine's interpreter
+  (``sys.executable``), working directory and ``PYTHONPATH``, so every node needs the same installation at the same
+  paths (a shared filesystem or identical images). Tasks are not retried by Ray: a run lost with its node is
+  ``failed``, and the next invocation resumes it from its checkpoint. Tasks ask for CPUs only, so runs train on the CPU.
 """
 
 from __future__ import annotations
@@ -44,7 +63,9 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -54,10 +75,12 @@ import yaml
 from sb3_lemur.config import ConfigError, load_zoo_config
 from sb3_lemur.train import ALGOS, ARGS_FILE, RESULTS_FILE, next_run_dir
 
-FILE_KEYS = ("log_dir", "seeds", "threads_per_run", "max_procs", "runs")
+FILE_KEYS = ("log_dir", "seeds", "threads_per_run", "max_procs", "backend", "ray_address", "runs")
 RUN_KEYS = ("algo", "env", "params", "name", "seeds", "conf_file")
 STDOUT_LOG = "stdout.log"
 STATUSES = ("done", "skipped", "resumed", "failed")
+BACKENDS = ("local", "ray")
+RAY_MISSING = "--backend ray needs Ray: install the ray extra: pip install 'sb3-lemur[ray]'"
 _NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 # The checkpoint folders LEMUR.checkpoint_dir accepts: the current one, or the previous one if a crash hit the swap.
 _CHECKPOINTS = ("checkpoint", "checkpoint.old")
@@ -97,6 +120,8 @@ class Experiment:
     :param log_dir: its ``log_dir`` (None: not given)
     :param threads_per_run: torch threads of each run
     :param max_procs: runs at a time
+    :param backend: ``local`` or ``ray``
+    :param ray_address: ``ray.init``'s address with the ray backend (None: start a local Ray)
     """
 
     path: Path
@@ -104,6 +129,8 @@ class Experiment:
     log_dir: Path | None = None
     threads_per_run: int = 1
     max_procs: int = 1
+    backend: str = "local"
+    ray_address: str | None = None
 
     def default_log_dir(self) -> Path:
         """The file's ``log_dir``, else ``logs/<file stem>``."""
@@ -152,6 +179,36 @@ class RunOutcome:
     seconds: float = 0.0
     command: tuple[str, ...] = ()
     message: str = ""
+
+
+@dataclass(frozen=True)
+class Launcher:
+    """How train subprocesses start: the driver's interpreter, working directory and ``PYTHONPATH``.
+
+    Captured where the runner was invoked and handed to every :func:`execute`, so that a Ray worker starts train from
+    the same installation, and resolves relative paths (``conf_file``) the same way, as the local pool does.
+
+    :param python: the interpreter
+    :param cwd: working directory of the subprocess
+    :param pythonpath: its ``PYTHONPATH`` (None: unset)
+    """
+
+    python: str
+    cwd: str
+    pythonpath: str | None = None
+
+    @classmethod
+    def of_this_process(cls) -> Launcher:
+        return cls(sys.executable, os.getcwd(), os.environ.get("PYTHONPATH"))
+
+    def environment(self, threads: int) -> dict[str, str]:
+        """This process's environment with the driver's ``PYTHONPATH`` and ``threads`` OpenMP / MKL threads."""
+        # Each run gets its share of the cores: without this, OpenMP in every process would claim all of them.
+        env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads), "PYTHONUNBUFFERED": "1"}
+        env.pop("PYTHONPATH", None)
+        if self.pythonpath:
+            env["PYTHONPATH"] = self.pythonpath
+        return env
 
 
 # ---------------------------------------------------------------------- reading and validating the file
@@ -262,12 +319,20 @@ def parse_experiment(values: Any, path: str | Path = "<experiment>") -> Experime
     log_dir = values.get("log_dir")
     if log_dir is not None and not isinstance(log_dir, str):
         raise ExperimentError(f"{where}: log_dir must be a path, got {log_dir!r}")
+    backend = values.get("backend", "local")
+    if backend not in BACKENDS:
+        raise ExperimentError(f"{where}: backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    ray_address = values.get("ray_address")
+    if ray_address is not None and (not isinstance(ray_address, str) or not ray_address):
+        raise ExperimentError(f"{where}: ray_address must be an address like auto or ray://HOST:10001, got {ray_address!r}")
     return Experiment(
         path=Path(path),
         runs=tuple(entries),
         log_dir=None if log_dir is None else Path(log_dir),
         threads_per_run=_positive_int(values.get("threads_per_run", 1), f"{where}: threads_per_run"),
         max_procs=_positive_int(values.get("max_procs", 1), f"{where}: max_procs"),
+        backend=backend,
+        ray_address=ray_address,
     )
 
 
@@ -318,13 +383,14 @@ def plan(experiment: Experiment, log_dir: str | Path) -> list[RunSpec]:
     return specs
 
 
-def train_command(spec: RunSpec, threads: int) -> list[str]:
+def train_command(spec: RunSpec, threads: int, python: str | None = None) -> list[str]:
     """The train command line of a run: ``--resume RUN_DIR`` for a checkpointed run, a fresh run otherwise.
 
     :param spec: the run
     :param threads: torch threads
+    :param python: the interpreter (default: this one)
     """
-    command = [sys.executable, "-m", "sb3_lemur.train"]
+    command = [python or sys.executable, "-m", "sb3_lemur.train"]
     if spec.action == "resume":
         return [*command, "--resume", str(spec.run_dir), "--threads", str(threads), "--no-plots"]
     entry = spec.entry
@@ -375,26 +441,30 @@ def _clear_stale(spec: RunSpec) -> str:
     return ""
 
 
-def execute(spec: RunSpec, threads: int) -> RunOutcome:
+def execute(spec: RunSpec, threads: int, launcher: Launcher | None = None) -> RunOutcome:
     """Carry out a run's action: skip it, or run train in a subprocess (output appended to ``stdout.log``).
+
+    Both backends call it: the local pool in a thread here, the ray backend as a Ray task on a worker.
 
     :param spec: the run, as :func:`plan` returned it
     :param threads: torch and OpenMP threads of the subprocess
+    :param launcher: interpreter, working directory and ``PYTHONPATH`` of the subprocess (default: this process's)
     """
     if spec.action == "skip":
         return RunOutcome(spec, "skipped", _hypervolume(spec.run_dir))
-    command = train_command(spec, threads)
+    launcher = launcher or Launcher.of_this_process()
+    command = train_command(spec, threads, launcher.python)
     if spec.action == "start" and (problem := _clear_stale(spec)):
         return RunOutcome(spec, "failed", command=tuple(command), message=problem)
     spec.log_folder.mkdir(parents=True, exist_ok=True)
-    # Each run gets its share of the cores: without this, OpenMP in every process would claim all of them.
-    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads), "PYTHONUNBUFFERED": "1"}
+    env = launcher.environment(threads)
     print(f"{'resuming' if spec.action == 'resume' else 'starting':>9} {_label(spec)}: {spec.stdout_log}", flush=True)
     start = time.perf_counter()
     with open(spec.stdout_log, "a") as log:
         log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(command)}\n")
         log.flush()
-        returncode = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, env=env, check=False).returncode
+        run = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=launcher.cwd, check=False)
+    returncode = run.returncode
     seconds = time.perf_counter() - start
     if returncode != 0:
         last = _last_message(spec.stdout_log)
@@ -411,36 +481,126 @@ def _label(spec: RunSpec) -> str:
     return f"{spec.entry.name} seed {spec.seed}"
 
 
+Jobs = list[tuple[int, RunSpec]]  # (index in the plan, run) pairs to carry out
+
+
+def _run_local(jobs: Jobs, threads: int, max_procs: int, launcher: Launcher) -> Iterator[tuple[int, RunOutcome]]:
+    """The local backend: :func:`execute` in ``max_procs`` threads here; yields the outcomes as they finish."""
+    pool = ThreadPoolExecutor(max_workers=max_procs)
+    futures = {pool.submit(execute, spec, threads, launcher): index for index, spec in jobs}
+    try:
+        for future in as_completed(futures):
+            yield futures[future], future.result()
+    finally:
+        # Ctrl-C reaches the running trains too (same process group); start no queued one. Invoke again to resume.
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def import_ray() -> Any:
+    """The ``ray`` module, imported only when the ray backend is asked for; a one-line ExperimentError without it."""
+    try:
+        import ray
+    except ImportError:
+        raise ExperimentError(RAY_MISSING) from None
+    return ray
+
+
+def _check_ray_cpus(ray: Any, threads: int) -> None:
+    """A task asking for more CPUs than any node has would wait forever: say so instead."""
+    largest = max((node["Resources"].get("CPU", 0) for node in ray.nodes() if node.get("Alive")), default=0)
+    if threads > largest:
+        raise ExperimentError(
+            f"threads_per_run {threads} asks each Ray task for {threads} CPUs but the largest node has {largest:g}: "
+            "lower --threads-per-run"
+        )
+
+
+def _ray_outcome(ray: Any, ref: Any, spec: RunSpec, threads: int, launcher: Launcher) -> RunOutcome:
+    """The task's outcome, or a failed one when the task itself died (its worker or node lost)."""
+    try:
+        return ray.get(ref)
+    except ray.exceptions.RayError as error:
+        lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+        message = f"the Ray task failed: {lines[-1] if lines else type(error).__name__}; invoke again to resume"
+        return RunOutcome(spec, "failed", command=tuple(train_command(spec, threads, launcher.python)), message=message)
+
+
+def _run_on_ray(
+    jobs: Jobs, threads: int, max_procs: int, launcher: Launcher, address: str | None
+) -> Iterator[tuple[int, RunOutcome]]:
+    """The ray backend: each job one Ray task of ``threads`` CPUs running :func:`execute`, at most ``max_procs`` in
+    flight; yields the outcomes as they finish (``ray.wait``)."""
+    ray = import_ray()
+    owns_ray = not ray.is_initialized()
+    if owns_ray:
+        ray.init(address=address, **({"include_dashboard": False} if address is None else {}))
+    try:
+        _check_ray_cpus(ray, threads)
+        options: dict[str, Any] = {"num_cpus": threads, "max_retries": 0}  # a retry would act on a stale plan
+        if launcher.pythonpath:  # so that the worker itself imports sb3_lemur from where the driver does
+            options["runtime_env"] = {"env_vars": {"PYTHONPATH": launcher.pythonpath}}
+        remote_execute = ray.remote(**options)(execute)
+        queue = list(jobs)
+        in_flight: dict[Any, tuple[int, RunSpec]] = {}
+        try:
+            while queue or in_flight:
+                while queue and len(in_flight) < max_procs:
+                    index, spec = queue.pop(0)
+                    in_flight[remote_execute.remote(spec, threads, launcher)] = (index, spec)
+                ready, _ = ray.wait(list(in_flight), num_returns=1)
+                for ref in ready:
+                    index, spec = in_flight.pop(ref)
+                    yield index, _ray_outcome(ray, ref, spec, threads, launcher)
+        finally:
+            # Interrupted: a plain cancel cannot reach a task blocked in subprocess.run, so force it: Ray kills the
+            # worker and its child process, the train (resumable from its last checkpoint). Invoke again to resume.
+            for ref in in_flight:
+                ray.cancel(ref, force=True)
+            if in_flight:
+                ray.wait(list(in_flight), num_returns=len(in_flight), timeout=30)
+    finally:
+        if owns_ray:
+            ray.shutdown()
+
+
 def run_experiment(
-    experiment: Experiment, log_dir: str | Path, max_procs: int = 1, threads_per_run: int = 1
+    experiment: Experiment,
+    log_dir: str | Path,
+    max_procs: int = 1,
+    threads_per_run: int = 1,
+    backend: str = "local",
+    ray_address: str | None = None,
 ) -> list[RunOutcome]:
     """Run every (entry, seed) of the file, at most ``max_procs`` at a time; skip or resume what is on disk.
 
     :param experiment: the validated file
-    :param log_dir: root of the runs' folders
-    :param max_procs: subprocesses at a time
-    :param threads_per_run: torch threads of each subprocess
+    :param log_dir: root of the runs' folders (relative: to the working directory)
+    :param max_procs: subprocesses (local) or Ray tasks (ray) at a time
+    :param threads_per_run: torch threads of each subprocess, and CPUs of each Ray task
+    :param backend: ``local`` (a thread pool here) or ``ray`` (one Ray task per run)
+    :param ray_address: ``ray.init``'s address with the ray backend (None: start a local Ray for this call)
     :return: one outcome per run, in file order
     """
-    specs = plan(experiment, log_dir)
+    if backend not in BACKENDS:
+        raise ExperimentError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    specs = plan(experiment, Path(log_dir).absolute())  # absolute: a Ray worker's working directory is not ours
     outcomes: dict[int, RunOutcome] = {}
     for i, spec in enumerate(specs):
         if spec.action == "skip":
             outcomes[i] = execute(spec, threads_per_run)
-    pending = [i for i in range(len(specs)) if i not in outcomes]
-    print(f"{len(specs)} runs under {log_dir}: {len(outcomes)} finished already, {len(pending)} to run", flush=True)
-    pool = ThreadPoolExecutor(max_workers=max_procs)
-    try:
-        futures = {pool.submit(execute, specs[i], threads_per_run): i for i in pending}
-        for future in as_completed(futures):
-            outcome = outcomes[futures[future]] = future.result()
-            line = f"{outcome.status:>9} {_label(outcome.spec)} in {outcome.seconds:.1f} s {outcome.message}"
-            print(line.rstrip(), flush=True)
-    except KeyboardInterrupt:
-        # Ctrl-C reaches the running trains too (same process group); start no queued one. Invoke again to resume.
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    pool.shutdown()
+    jobs = [(i, spec) for i, spec in enumerate(specs) if i not in outcomes]
+    print(f"{len(specs)} runs under {log_dir}: {len(outcomes)} finished already, {len(jobs)} to run", flush=True)
+    if jobs:
+        launcher = Launcher.of_this_process()
+        if backend == "ray":
+            finished = _run_on_ray(jobs, threads_per_run, max_procs, launcher, ray_address)
+        else:
+            finished = _run_local(jobs, threads_per_run, max_procs, launcher)
+        with closing(finished):  # on Ctrl-C too, the backend stops starting runs and cleans up
+            for i, outcome in finished:
+                outcomes[i] = outcome
+                line = f"{outcome.status:>9} {_label(outcome.spec)} in {outcome.seconds:.1f} s {outcome.message}"
+                print(line.rstrip(), flush=True)
     return [outcomes[i] for i in range(len(specs))]
 
 
@@ -471,6 +631,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-procs", type=int, help="runs at a time (default: the file's max_procs, else 1)")
     parser.add_argument("--threads-per-run", type=int, help="torch threads per run (default: the file's, else 1)")
     parser.add_argument("--dry-run", action="store_true", help="print what each run would do, run nothing")
+    parser.add_argument("--backend", choices=BACKENDS, help="where runs execute (default: the file's backend, else local)")
+    parser.add_argument(
+        "--ray-address", help="ray.init address with --backend ray: auto, ray://HOST:10001 (default: start a local Ray)"
+    )
     return parser
 
 
@@ -482,19 +646,29 @@ def main(argv: list[str] | None = None) -> list[RunOutcome]:
         threads = _positive_int(
             experiment.threads_per_run if args.threads_per_run is None else args.threads_per_run, "--threads-per-run"
         )
+        backend = args.backend or experiment.backend
+        if backend == "ray":
+            import_ray()  # before anything runs, as for the file's mistakes
+        elif args.ray_address is not None:
+            raise ExperimentError("--ray-address is only used with --backend ray: add --backend ray or drop it")
+        ray_address = args.ray_address if args.ray_address is not None else experiment.ray_address
     except ExperimentError as error:
         print(f"error: {error}", file=sys.stderr)
         raise SystemExit(2) from None
     log_dir = args.log_dir if args.log_dir is not None else experiment.default_log_dir()
     if args.dry_run:
-        specs = plan(experiment, log_dir)
+        specs = plan(experiment, Path(log_dir).absolute())  # the paths the run would use
         rows = [
             [s.entry.name, str(s.seed), s.action, "-" if s.action == "skip" else " ".join(train_command(s, threads))]
             for s in specs
         ]
         print(_table(["run", "seed", "action", "command"], rows))
         return []
-    outcomes = run_experiment(experiment, log_dir, max_procs, threads)
+    try:
+        outcomes = run_experiment(experiment, log_dir, max_procs, threads, backend, ray_address)
+    except ExperimentError as error:  # the cluster cannot take the runs (threads_per_run beyond its nodes)
+        print(f"error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
     print(summary(outcomes))
     if any(outcome.status == "failed" for outcome in outcomes):
         raise SystemExit(1)
@@ -502,4 +676,8 @@ def main(argv: list[str] | None = None) -> list[RunOutcome]:
 
 
 if __name__ == "__main__":
-    main()
+    # Run the importable module's main, not this __main__ copy's: Ray pickles execute and the run dataclasses by
+    # reference to their module, which a worker can import as sb3_lemur.experiment but not as __main__.
+    from sb3_lemur.experiment import main as module_main
+
+    module_main()

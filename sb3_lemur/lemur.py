@@ -301,11 +301,10 @@ class LEMUR:
     def _objective_names(self) -> list[str]:
         return ["pooled"] if self.algo == "naive" else list(self.active)
 
-    def _make_population(self) -> MORLDPopulation:
-        config, pop = self.config, self.config.population
-        single = self.algo in ("utilitarian", "naive")  # one SAC on an aggregated reward
-        member = config.member
-        member_kwargs = dict(
+    def _member_kwargs(self) -> dict[str, Any]:
+        """SB3 keyword arguments of every SAC member, from the config's ``member`` section."""
+        config, member = self.config, self.config.member
+        member_kwargs: dict[str, Any] = dict(
             learning_rate=member.learning_rate, batch_size=member.batch_size, tau=member.tau,
             learning_starts=member.learning_starts,
             train_freq=member.train_freq, gradient_steps=member.gradient_steps, policy_kwargs=dict(net_arch=member.net_arch),
@@ -315,6 +314,13 @@ class LEMUR:
             member_kwargs["critic_learning_rate"] = member.critic_learning_rate
         if member.target_entropy_scale is not None:
             member_kwargs["target_entropy_scale"] = member.target_entropy_scale
+        return member_kwargs
+
+    def _make_population(self) -> MORLDPopulation:
+        config, pop = self.config, self.config.population
+        single = self.algo in ("utilitarian", "naive")  # one SAC on an aggregated reward
+        member = config.member
+        member_kwargs = self._member_kwargs()
         ref = (
             None
             if config.ref_point is None

@@ -17,8 +17,8 @@ from typing import Any
 import torch as th
 import yaml
 
-from sb3_lemur.atomic_io import write_atomically
 from sb3_lemur.algorithms import ALGORITHMS, algorithm_class
+from sb3_lemur.atomic_io import write_atomically
 from sb3_lemur.config import ConfigError, available_algos, load_zoo_config
 from sb3_lemur.lemur import LEMUR
 

@@ -130,3 +130,24 @@ def test_pbmorl_runs_end_to_end_on_native_objectives_and_resumes(tmp_path: Path,
     assert len(results["front"]) == 2 and all(len(point) == 2 for point in results["front"])
     assert results["queries_per_teacher"] == {"A": 60, "B": 60}
     assert results["reward_alignment"]["spearman"] is not None
+
+
+def test_pbmorl_on_discrete_actions_uses_envelope_q_learning_and_resumes(tmp_path: Path, one_torch_thread) -> None:
+    from sb3_lemur.baselines.envelope import EnvelopePopulation, EnvelopeQ
+
+    env_id = "mo-two-goal-point-discrete-v0"
+    config = load_zoo_config("pbmorl_naive", env_id, overrides=[*SMALL, "envelope.learning_starts:100"])
+    run = PbMORL(env_id, config, tmp_path / "run", seed=0, algo="pbmorl_naive", verbose=0)
+    run.learn(300)
+    population = run.population
+    assert isinstance(population, EnvelopePopulation) and isinstance(population.model, EnvelopeQ)
+    assert population.m == 2 and population.weights.shape == (2, 2)  # evaluation weights over the native objectives
+    obs = run.eval_env.reset(seed=0)[0]
+    before = [member.predict(obs)[0] for member in population.members]
+    restored = LEMUR.load(tmp_path / "run", verbose=0)
+    assert isinstance(restored.population, EnvelopePopulation) and restored.num_timesteps == 300
+    assert [member.predict(obs)[0] for member in restored.population.members] == before
+    restored.learn()
+    results = restored.results()
+    json.dumps(results, allow_nan=False)
+    assert results["env_steps"] == 600 and results["hypervolume"] is not None and len(results["front"]) == 2

@@ -33,7 +33,6 @@ from gymnasium import spaces
 
 from sb3_lemur.baselines.naive import POOLED, PooledRewardLearner
 from sb3_lemur.lemur import LEMUR
-from sb3_lemur.morld.population import MORLDPopulation
 from sb3_lemur.preferences.query_sampling import make_query_sampler
 from sb3_lemur.preferences.teachers import TeacherPanel
 from sb3_lemur.reward_learner import PreferenceRewardLearner
@@ -123,9 +122,8 @@ class PbMORLNaiveLearner(PooledRewardLearner):
             return {}
         parts = [PreferenceData.from_dataset(self.datasets[name]) for name in names]
         union = PreferenceData(*(np.concatenate([getattr(p, f) for p in parts]) for f in PreferenceData.__dataclass_fields__))
-        anchors = np.concatenate(
-            [np.repeat(np.asarray(self.panel[name].anchor, dtype=np.float32)[None], len(p), axis=0) for name, p in zip(names, parts)]
-        )
+        rows = [np.asarray(self.panel[name].anchor, dtype=np.float32) for name in names]
+        anchors = np.concatenate([np.repeat(row[None], len(part), axis=0) for row, part in zip(rows, parts)])
         trainer = self.trainers[POOLED]
         config = trainer.model.config
         n_epochs = epochs or (config.epochs_update if self.fitted[POOLED] else config.epochs_first)
@@ -184,7 +182,7 @@ class PbMORL(LEMUR):
             gamma=config.member.gamma, teacher_weights=self.ground_truth_weights(0), teacher_names=list(self.active),
             ref_point=self._active_ref_point(), objective_names=self._objective_names(),
             envelope_kwargs=asdict(config.envelope), seed=self.seed, log_dir=self.run_dir, log_formats=self.log_formats,
-            verbose=self.verbose,
+            verbose=self.verbose, buffer_size=config.buffer_size, total_timesteps=config.n_timesteps, device=config.device,
         )  # fmt: skip
         population.on_log = self._log_extras
         self.buffer._weight = None

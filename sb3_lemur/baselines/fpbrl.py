@@ -1,0 +1,234 @@
+"""FPbRL (Siddique, Sinha & Zhang, 2023, "Fairness in Preference-based Reinforcement Learning") as the LEMUR paper
+runs it (Appendix F): a K-dim welfare reward model learned from GGF-welfare preferences over the K = m teachers, and
+one policy on ``lambda . r_hat`` with lambda the GGF weights placed worst-off first by a running return estimate.
+
+Everything else is LEMUR's pipeline (the same k-NN pre-training explorer and shared buffer, the same segment length,
+per-teacher query budget, feedback interval, evaluation and results), as the paper's comparison requires.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from sb3_lemur.baselines.ggf import RunningReturnEstimate, fairness_metrics, ggf_weights, worst_off_weights
+from sb3_lemur.baselines.welfare_learner import WELFARE, WelfareRewardLearner
+from sb3_lemur.baselines.welfare_ppo import WelfarePPOPopulation
+from sb3_lemur.config import ConfigError, LemurConfig
+from sb3_lemur.lemur import LEMUR
+from sb3_lemur.metrics.alignment import reward_alignment
+from sb3_lemur.morld.evaluation import learned_rewards
+from sb3_lemur.morld.population import MORLDPopulation
+from sb3_lemur.preferences.query_sampling import make_query_sampler
+from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
+from sb3_lemur.reward_learner import PreferenceRewardLearner
+
+# Best-permutation matching of learned components to teachers is tried for at most this many teachers (K! orders).
+MAX_MATCHED_TEACHERS = 5
+FAIRNESS_KEYS = ("welfare", "coefficient_of_variation", "min_objective")
+
+
+class FPbRL(LEMUR):
+    """FPbRL on LEMUR's pipeline (``--algo fpbrl``).
+
+    - Reward: :class:`~sb3_lemur.baselines.welfare_learner.WelfareRewardLearner`, one welfare teacher over all active
+      teachers; ``total_queries`` welfare queries in all and ``queries_per_session`` per session. Each welfare query
+      costs each teacher one judgement, so the per-teacher budget equals LEMUR's.
+    - Policy, continuous actions: SB3 PPO (``config.ppo``, discount ``config.member.gamma``) on ``lambda . r_hat``,
+      lambda refreshed at every rollout end from J, the running estimate of the training episodes' learned returns
+      (:class:`~sb3_lemur.baselines.welfare_ppo.WelfarePPOPopulation`). A turn is ``population.exchange_every`` steps
+      rounded up to whole rollouts.
+    - Policy, discrete actions (LunarLander): a :class:`MORLDPopulation` of one SAC-discrete member
+      (``config.member``); after every turn, J folds in the turn's evaluation returns of r_hat (choice: the current
+      policy's deterministic returns are already computed each turn, whereas the buffer's episodes mix the
+      pre-training explorer's and older policies') and the member's weight becomes lambda.
+    - The population settings PSA, transfer and ``pop_size`` do not apply (one policy).
+
+    Reported (``results.json["fairness"]``, and ``fairness/*`` log keys): the welfare (GGF) of the evaluated policy's
+    ground-truth teacher returns, their coefficient of variation (std / |mean|), the minimum over teachers, lambda,
+    J and the GGF weights. Ground truth is read for these reports only.
+
+    :param algo: ``"fpbrl"``; other parameters as :class:`~sb3_lemur.lemur.LEMUR` (``oracle`` must be False)
+    """
+
+    ALGOS: tuple[str, ...] = ("fpbrl",)
+
+    def __init__(
+        self,
+        env_id: str,
+        config: LemurConfig,
+        run_dir: str | os.PathLike,
+        seed: int = 0,
+        oracle: bool = False,
+        teachers: list[Teacher] | None = None,
+        log_formats: list[str] | None = None,
+        verbose: int = 1,
+        algo: str = "fpbrl",
+    ):
+        if oracle:
+            raise ConfigError("FPbRL learns its reward from welfare preferences and has no oracle variant: use --algo oracle")
+        weights = config.fpbrl.ggf_weights
+        if weights is not None:
+            try:
+                ggf_weights(len(config.teachers), weights)
+            except ValueError as error:
+                raise ConfigError(f"fpbrl.ggf_weights: {error}") from None
+        self.return_estimate = RunningReturnEstimate(len(config.teachers), config.fpbrl.return_decay)
+        super().__init__(env_id, config, run_dir, seed, False, teachers, log_formats, verbose, algo)
+        self.discrete = isinstance(self.env.action_space, spaces.Discrete)
+
+    @property
+    def welfare_learner(self) -> WelfareRewardLearner:
+        """The welfare reward learner."""
+        assert isinstance(self.learner, WelfareRewardLearner)
+        return self.learner
+
+    # ------------------------------------------------------------------ reward and weights
+    def _make_reward_source(self, panel: TeacherPanel) -> tuple[PreferenceRewardLearner | None, Any]:
+        config = self.config
+        learner = WelfareRewardLearner(
+            panel, self.env.observation_space, self.env.action_space, self.run_dir / "preferences", config.reward_model,
+            config.segment_length, make_query_sampler(config.query_sampler), seed=self.seed,
+            ggf_weights=config.fpbrl.ggf_weights,
+        )  # fmt: skip
+        self.return_estimate.reset(len(panel))
+        return learner, learner.vector_reward
+
+    def current_weight(self) -> np.ndarray:
+        """lambda: the GGF weights placed worst-off first by the running return estimate J."""
+        return worst_off_weights(self.return_estimate.value, self.welfare_learner.omega)
+
+    def _objective_names(self) -> list[str]:
+        return [f"{WELFARE}_{j}" for j in range(len(self.active))]
+
+    def _feedback(self, names: list[str], step: int) -> None:
+        """A welfare session: up to ``queries_per_session`` welfare queries within the budget, then a refit on all
+        welfare labels (also when the budget is spent: a joining teacher's rebuilt model must be fitted)."""
+        learner, config = self.welfare_learner, self.config
+        due = min(config.queries_per_session, config.total_queries - learner.welfare_queries_used())
+        if due > 0 and self._segments_available():
+            learner.collect(self.buffer, due, step)
+        fits = learner.update()
+        self.last_fit = {n: {"loss": f.loss, "accuracy": f.accuracy, "queries": f.n_queries} for n, f in fits.items()}
+        if fits and config.relabel_all:
+            self.buffer.relabel_all()
+        self.sessions += 1
+        self.last_feedback_step = step
+
+    def _budget_left(self) -> bool:
+        return self.welfare_learner.welfare_queries_used() < self.config.total_queries
+
+    def add_teacher(self, teacher: Teacher | str) -> None:
+        """As LEMUR's; K grows, the welfare model is rebuilt and refitted, J restarts and lambda becomes uniform."""
+        super().add_teacher(teacher)
+        self.return_estimate.reset(len(self.active))
+        if self.population is not None:
+            self.population.set_weight(0, self.current_weight())
+
+    # ------------------------------------------------------------------ policy
+    def _make_population(self) -> MORLDPopulation:
+        config, pop = self.config, self.config.population
+        population: MORLDPopulation
+        if self.discrete:
+            member = config.member
+            member_kwargs = self._member_kwargs()
+            population = MORLDPopulation(
+                self.env, self.reward, self.eval_env, pop_size=1, storage=self.buffer, exchange_every=pop.exchange_every,
+                update_passes=0, weight_adaptation=None, transfer=False, shared_buffer=True, weight_init="mean",
+                objective_names=self._objective_names(), relabel=pop.relabel, scalarization="ws",
+                eval_episodes=config.eval_episodes, gamma=member.gamma, teacher_weights=self.ground_truth_weights(0),
+                teacher_names=list(self.active), ref_point=self._active_ref_point(), member_kwargs=member_kwargs,
+                seed=self.seed, log_dir=self.run_dir, log_formats=self.log_formats, verbose=self.verbose,
+            )  # fmt: skip
+            population.set_weight(0, self.current_weight())
+        else:
+            population = WelfarePPOPopulation(
+                self.env, self.reward, self.eval_env, self.buffer, config.ppo, self.return_estimate, self.current_weight,
+                exchange_every=pop.exchange_every, eval_episodes=config.eval_episodes, gamma=config.member.gamma,
+                teacher_weights=self.ground_truth_weights(0), teacher_names=list(self.active),
+                ref_point=self._active_ref_point(), objective_names=self._objective_names(), seed=self.seed,
+                device=config.device, log_dir=self.run_dir, log_formats=self.log_formats, verbose=self.verbose,
+            )  # fmt: skip
+        population.on_log = self._log_extras
+        self.buffer._weight = None  # the explorer's 1-dim weight; the policy reads rewards through its own path
+        return population
+
+    def _after_turn(self) -> None:
+        population = self.population
+        if self.discrete and population is not None and population.evaluations:
+            self.return_estimate.update(population.evaluations[0].learned_return)
+            population.set_weight(0, self.current_weight())
+
+    # ------------------------------------------------------------------ checkpoints
+    def _extra_state(self) -> dict[str, Any]:
+        return {"return_estimate": self.return_estimate.state_dict(), "join_offsets": dict(self.welfare_learner.join_offsets)}
+
+    def _restore_extra(self, state: dict[str, Any], checkpoint: Path) -> None:
+        if "return_estimate" in state:
+            self.return_estimate.load_state_dict(state["return_estimate"])
+        self.welfare_learner.join_offsets.update({k: int(v) for k, v in state.get("join_offsets", {}).items()})
+
+    # ------------------------------------------------------------------ reports
+    def fairness(self) -> dict[str, Any]:
+        """FPbRL's own figures at the last evaluation (ground truth, for reporting only), lambda, J and omega."""
+        population = self.population
+        omega = self.welfare_learner.omega
+        figures: dict[str, Any] = dict.fromkeys(FAIRNESS_KEYS)
+        if population is not None and population.evaluations and population.evaluations[0].teacher_return is not None:
+            figures.update(fairness_metrics(population.evaluations[0].teacher_return, omega))
+        return {
+            **figures,
+            "lambda": None if population is None else population.weights[0].tolist(),
+            "return_estimate": self.return_estimate.value.tolist(),
+            "ggf_weights": omega.tolist(),
+            "welfare_queries": self.welfare_learner.welfare_queries_used(),
+        }
+
+    def _extra_results(self) -> dict[str, Any]:
+        return {"fairness": self.fairness()}
+
+    def _log_extras(self, logger: Any) -> None:
+        super()._log_extras(logger)
+        fairness = self.fairness()
+        for key in FAIRNESS_KEYS:
+            if fairness[key] is not None and np.isfinite(fairness[key]):
+                logger.record(f"fairness/{key}", fairness[key])
+        names = self._objective_names()
+        for j, value in enumerate(fairness["lambda"] or []):
+            logger.record(f"fairness/lambda_{names[j]}", value)
+        for j, value in enumerate(fairness["return_estimate"]):
+            logger.record(f"fairness/return_estimate_{names[j]}", value)
+        logger.record(f"reward/{WELFARE}_queries", fairness["welfare_queries"])
+
+    def alignment(self) -> dict[str, Any] | None:
+        """Reward alignment of the welfare model's components with the teachers' utilities, under the matching of
+        components to teachers that maximises the mean Spearman correlation (GGF is symmetric, so the welfare labels
+        identify the components only up to a permutation; with more than 5 teachers component j is teacher j's).
+        Ground truth is read for this report only."""
+        population = self.population
+        truth = self.ground_truth_weights(self.num_timesteps)
+        if population is None or not population.evaluations or truth is None:
+            return None
+        episodes = [episode for evaluation in population.evaluations for episode in evaluation.episodes]
+        learned = [learned_rewards(self.reward, episode) for episode in episodes]
+        true = {name: [episode.native_rewards @ truth[j] for episode in episodes] for j, name in enumerate(self.active)}
+        k = len(self.active)
+        orders = itertools.permutations(range(k)) if k <= MAX_MATCHED_TEACHERS else [tuple(range(k))]
+        best: dict[str, Any] | None = None
+        for order in orders:
+            predicted = {name: [values[:, order[j]] for values in learned] for j, name in enumerate(self.active)}
+            result = reward_alignment(predicted, true, gamma=self.config.member.gamma, policy_ids=[0] * len(episodes))
+            score = result["spearman"] if np.isfinite(result["spearman"]) else -np.inf
+            if best is None or score > best["_score"]:
+                best = {**result, "_score": score, "component_of_teacher": dict(zip(self.active, order))}
+        assert best is not None
+        best.pop("_score")
+        return best
+
+
+__all__ = ["FPbRL"]
