@@ -10,6 +10,9 @@ env and method, and writes three tables, each cell the mean ± sample standard d
 - front quality: hypervolume and sparsity of the final front;
 - reward models: the learned rewards' alignment with the teachers' true utilities (spearman, pearson, voc_traj,
   kendall_tau, tac); ``-`` where a method learns none (the Oracle);
+- fairness (FPbRL's own criterion, for every method): the Generalized Gini welfare (weights proportional to 1/2^i on the
+  sorted teacher returns), coefficient of variation and minimum teacher return of each run's fairest final member
+  (the one of highest welfare; FPbRL has one policy);
 - budget: MORL-stage env steps, preference queries per teacher and wall time.
 
 A method is the experiment entry's name in an experiment tree (with its algo in brackets where they differ), else the
@@ -35,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from sb3_lemur import plot
+from sb3_lemur.baselines.ggf import fairness_metrics, ggf, ggf_weights
 
 RESULTS_FILE = "results.json"
 ALIGNMENT_KEYS = ("spearman", "pearson", "voc_traj", "kendall_tau", "tac")
@@ -150,8 +154,34 @@ def _metric(key: str, section: str | None = None) -> Callable[[list[plot.Run]], 
     return cell
 
 
+def fairest_member(results: dict[str, Any]) -> dict[str, float] | None:
+    """Fairness figures of the front's member of highest GGF welfare (None without a front).
+
+    :param results: a run's ``results.json``
+    """
+    front = results.get("front")
+    if not front:
+        return None
+    points = np.asarray(front, dtype=np.float64)
+    omega = ggf_weights(points.shape[1])
+    return fairness_metrics(points[int(np.argmax([ggf(p, omega) for p in points]))], omega)
+
+
+def _fairness(key: str) -> Callable[[list[plot.Run]], str]:
+    def cell(runs: list[plot.Run]) -> str:
+        values = [(fairest_member(run.results or {}) or {}).get(key) for run in runs]
+        return mean_std([v if v is None or math.isfinite(v) else None for v in values], len(runs))
+
+    return cell
+
+
 FRONT_COLUMNS: list[Column] = [("hypervolume", _metric("hypervolume")), ("sparsity", _metric("sparsity"))]
 REWARD_COLUMNS: list[Column] = [(key, _metric(key, "reward_alignment")) for key in ALIGNMENT_KEYS]
+FAIRNESS_COLUMNS: list[Column] = [
+    ("welfare (GGF)", _fairness("welfare")),
+    ("coefficient of variation", _fairness("coefficient_of_variation")),
+    ("min teacher return", _fairness("min_objective")),
+]
 BUDGET_COLUMNS: list[Column] = [
     ("env steps", _metric("env_steps")),
     ("queries per teacher", _queries),
@@ -195,6 +225,8 @@ def render(runs: Sequence[plot.Run], log_dir: str | Path, figures: Sequence[Path
         table(groups, FRONT_COLUMNS),
         "## Reward models (alignment of the learned rewards with the teachers' true utilities)",
         table(groups, REWARD_COLUMNS),
+        "## Fairness (the fairest final member: highest Generalized Gini welfare of its teacher returns)",
+        table(groups, FAIRNESS_COLUMNS),
         "## Budget",
         table(groups, BUDGET_COLUMNS),
     ]

@@ -244,3 +244,12 @@ def test_report_without_results_is_a_one_line_error(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         report.main([str(tmp_path)])
     assert exit_info.value.code == 2 and "no readable results.json" in capsys.readouterr().err
+
+
+def test_fairness_columns_use_the_fairest_member() -> None:
+    from sb3_lemur.report import fairest_member
+
+    # GGF weights (2/3, 1/3) on the sorted returns: (-10, -50) -> -36.7, (-30, -30) -> -30, the fairer one.
+    figures = fairest_member({"front": [[-10.0, -50.0], [-30.0, -30.0]]})
+    assert figures == {"welfare": -30.0, "coefficient_of_variation": 0.0, "min_objective": -30.0}
+    assert fairest_member({"front": None}) is None

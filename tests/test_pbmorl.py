@@ -116,10 +116,11 @@ def test_pooled_fit_projects_each_label_on_its_own_teacher(tmp_path: Path, one_t
 @pytest.mark.parametrize("algo", ["pbmorl_naive", "pbmorl_utilitarian"])
 def test_pbmorl_runs_end_to_end_on_native_objectives_and_resumes(tmp_path: Path, algo: str, one_torch_thread) -> None:
     config = load_zoo_config(algo, ENV_ID, overrides=SMALL)
-    run = PbMORL(ENV_ID, config, tmp_path / algo, seed=0, algo=algo, verbose=0)
+    # verbose=1: SB3's stdout logger truncates keys, so the objective names must stay short enough to remain distinct.
+    run = PbMORL(ENV_ID, config, tmp_path / algo, seed=0, algo=algo, verbose=1, log_formats=["stdout", "csv"])
     run.learn(300)
     population = run.population
-    assert population.objective_names == ["objective_0", "objective_1"] and population.weights.shape == (2, 2)
+    assert population.objective_names == ["obj0", "obj1"] and population.weights.shape == (2, 2)
     assert run.queries_used() == {"A": 30, "B": 30}
     restored = LEMUR.load(tmp_path / algo, verbose=0)
     assert type(restored) is PbMORL and restored.algo == algo and restored.num_timesteps == 300

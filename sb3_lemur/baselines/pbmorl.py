@@ -164,7 +164,7 @@ class PbMORL(LEMUR):
         return learner, learner.vector_reward
 
     def _objective_names(self) -> list[str]:
-        return [f"objective_{i}" for i in range(self.reward.reward_dim)]
+        return [f"obj{i}" for i in range(self.reward.reward_dim)]  # short: SB3's stdout logger truncates keys
 
     def _learned_utility(self, learned: np.ndarray, teacher_index: int) -> np.ndarray:
         """A teacher's learned utility is its anchor applied to the learned native objectives."""
