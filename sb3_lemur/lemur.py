@@ -301,6 +301,11 @@ class LEMUR:
     def _objective_names(self) -> list[str]:
         return ["pooled"] if self.algo == "naive" else list(self.active)
 
+    def _single_policy(self) -> bool:
+        """True where one SAC optimises an aggregated reward (a population of 1 at the simplex centre, no PSA, no
+        transfer): the Utilitarian and Naive baselines here, MORAL in its subclass."""
+        return self.algo in ("utilitarian", "naive")
+
     def _member_kwargs(self) -> dict[str, Any]:
         """SB3 keyword arguments of every SAC member, from the config's ``member`` section."""
         config, member = self.config, self.config.member
@@ -318,7 +323,7 @@ class LEMUR:
 
     def _make_population(self) -> MORLDPopulation:
         config, pop = self.config, self.config.population
-        single = self.algo in ("utilitarian", "naive")  # one SAC on an aggregated reward
+        single = self._single_policy()
         member = config.member
         member_kwargs = self._member_kwargs()
         ref = (

@@ -121,7 +121,9 @@ class MORALConfig:
     :param airl_hidden: hidden width of the AIRL reward g(s) and shaping h(s) networks
     :param airl_generator_steps: env steps of the live AIRL generator per teacher
     :param airl_disc_update_interval: generator env steps between discriminator updates
-    :param airl_disc_epochs: discriminator passes per update (our choice)
+    :param airl_disc_epochs: discriminator passes per update over the transitions collected since the last one (our
+        choice: one pass is only interval / batch gradient steps, too few for the discriminator to separate the
+        classes on mo-two-goal-point; 10 does)
     :param airl_disc_batch: generator transitions per discriminator minibatch, paired with as many expert ones (our
         choice: the generator's batch size)
     :param airl_learning_rate: discriminator Adam learning rate (our choice, Fu et al.'s order of magnitude)
@@ -150,7 +152,7 @@ class MORALConfig:
     airl_hidden: int = 32
     airl_generator_steps: int = 200_000
     airl_disc_update_interval: int = 1024
-    airl_disc_epochs: int = 1
+    airl_disc_epochs: int = 10
     airl_disc_batch: int = 256
     airl_learning_rate: float = 3e-4
     airl_generator_buffer: int = 300_000
