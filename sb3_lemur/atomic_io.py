@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
+from typing import Any
+
+import torch as th
 
 
 def fsync_directory(directory: Path) -> None:
@@ -35,3 +39,14 @@ def write_atomically(path: str | os.PathLike, content: bytes | str) -> None:
         os.fsync(handle.fileno())
     os.replace(temporary, target)
     fsync_directory(target.parent)
+
+
+def torch_save_atomically(obj: Any, path: str | os.PathLike) -> None:
+    """``torch.save`` with the guarantee of :func:`write_atomically`.
+
+    :param obj: anything ``torch.save`` takes
+    :param path: the target file
+    """
+    buffer = io.BytesIO()
+    th.save(obj, buffer)
+    write_atomically(path, buffer.getvalue())

@@ -10,6 +10,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
+from sb3_lemur.atomic_io import torch_save_atomically
 from sb3_lemur.preferences.datasets import PreferenceDataset
 from sb3_lemur.preferences.query_sampling import QuerySampler, UniformQuerySampler
 from sb3_lemur.preferences.segments import EpisodeStore
@@ -194,9 +195,8 @@ class PreferenceRewardLearner:
         path.mkdir(parents=True, exist_ok=True)
         for name, trainer in self.trainers.items():
             save_teacher_model(trainer.model, path / f"{name}.pt")
-            tmp = path / f"{name}.optim.pt.tmp"
-            th.save({"optimizer": trainer.optimizer.state_dict(), "fitted": self.fitted[name]}, tmp)
-            os.replace(tmp, path / f"{name}.optim.pt")
+            state = {"optimizer": trainer.optimizer.state_dict(), "fitted": self.fitted[name]}
+            torch_save_atomically(state, path / f"{name}.optim.pt")
 
     def load_models(self, directory: str | os.PathLike) -> None:
         """Restore what :meth:`save_models` wrote for the current teachers (shapes are checked against the env).

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import json
 import os
-import time
 from dataclasses import fields
 from pathlib import Path
 from typing import Any, ClassVar, NamedTuple
@@ -54,7 +53,7 @@ from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
-from sb3_lemur.atomic_io import write_atomically
+from sb3_lemur.atomic_io import torch_save_atomically, write_atomically
 from sb3_lemur.baselines.settings import EnvelopeConfig
 from sb3_lemur.buffers import MemberBufferView, RelabelingReplayBuffer
 from sb3_lemur.morld.archive import ParetoArchive
@@ -934,20 +933,10 @@ class EnvelopePopulation(MORLDPopulation):
         :param callback: SB3 callback for the algorithm's ``learn``
         :return: False if a callback asked to stop
         """
-        model = self.model
-        start = time.perf_counter()
-        if model._last_obs is None:
+        if self.model._last_obs is None:
             # The env is about to be reset: close the stored episodes so that no segment spans the reset.
             self.storage.start_new_episodes()
-        before = model.num_timesteps
-        model.learn(steps, callback=callback, reset_num_timesteps=False, progress_bar=False)
-        collected = model.num_timesteps - before
-        self.num_timesteps += collected
-        self.timings["train_seconds"] += time.perf_counter() - start
-        self.evaluate()
-        self.iteration += 1
-        self.log()
-        return collected >= steps
+        return self._single_learner_turn(self.model, steps, callback)
 
     # ------------------------------------------------------------------ persistence
     def save(self, directory: str | os.PathLike) -> None:
@@ -965,8 +954,7 @@ class EnvelopePopulation(MORLDPopulation):
             "envelope_timesteps": int(self.model.num_timesteps),
         }
         write_atomically(path / "population.json", json.dumps(state, indent=2))
-        th.save(self.archive.entries, path / "archive.pt.tmp")
-        os.replace(path / "archive.pt.tmp", path / "archive.pt")
+        torch_save_atomically(self.archive.entries, path / "archive.pt")
 
     def load_members(self, directory: str | os.PathLike) -> None:
         """Restore what :meth:`save` wrote into this (identically configured) population.

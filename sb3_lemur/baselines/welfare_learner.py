@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import torch as th
 
+from sb3_lemur.atomic_io import torch_save_atomically
 from sb3_lemur.baselines.ggf import ggf, ggf_weights
 from sb3_lemur.baselines.welfare_model import WelfareRewardModel, WelfareTrainer, WelfareVectorReward
 from sb3_lemur.preferences.datasets import PreferenceDataset
@@ -227,9 +228,8 @@ class WelfareRewardLearner(PreferenceRewardLearner):
         path.mkdir(parents=True, exist_ok=True)
         trainer = self.trainers[WELFARE]
         self.welfare_model.save(path / f"{WELFARE}.pt")
-        tmp = path / f"{WELFARE}.optim.pt.tmp"
-        th.save({"optimizer": trainer.optimizer.state_dict(), "fitted": self.fitted[WELFARE]}, tmp)
-        os.replace(tmp, path / f"{WELFARE}.optim.pt")
+        state = {"optimizer": trainer.optimizer.state_dict(), "fitted": self.fitted[WELFARE]}
+        torch_save_atomically(state, path / f"{WELFARE}.optim.pt")
 
     def load_models(self, directory: str | os.PathLike) -> None:
         """Restore what :meth:`save_models` wrote (the model must have the current K).

@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 import torch as th
@@ -19,6 +18,7 @@ from gymnasium import spaces
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_lemur.atomic_io import torch_save_atomically
 from sb3_lemur.baselines.ggf import ggf, ggf_weights
 from sb3_lemur.preferences.teachers import EQUAL
 from sb3_lemur.reward_models.base import TransitionReward
@@ -181,10 +181,7 @@ class WelfareRewardModel(nn.Module):
             "config": self.config.to_dict(),
             "state_dict": {k: v.cpu() for k, v in self.state_dict().items()},
         }
-        target = Path(path)
-        tmp = target.with_suffix(target.suffix + ".tmp")
-        th.save(payload, tmp)
-        os.replace(tmp, target)
+        torch_save_atomically(payload, path)
 
     def load(self, path: str | os.PathLike) -> None:
         """Load what :meth:`save` wrote into this model, checking that the shapes agree.

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -301,18 +300,8 @@ class WelfarePPOPopulation(MORLDPopulation):
         :param callback: SB3 callback for PPO's ``learn``
         :return: False if a callback asked to stop
         """
-        member = self.members[0]
-        start = time.perf_counter()
-        before = member.num_timesteps
         callbacks: list[BaseCallback] = [self.refresh_callback] + ([] if callback is None else [callback])
-        member.learn(steps, callback=CallbackList(callbacks), reset_num_timesteps=False, progress_bar=False)
-        collected = member.num_timesteps - before
-        self.num_timesteps += collected
-        self.timings["train_seconds"] += time.perf_counter() - start
-        self.evaluate()
-        self.iteration += 1
-        self.log()
-        return collected >= steps
+        return self._single_learner_turn(self.members[0], steps, CallbackList(callbacks))
 
     # ------------------------------------------------------------------ persistence
     def load_members(self, directory: str | os.PathLike) -> None:

@@ -19,7 +19,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_lemur.atomic_io import write_atomically
+from sb3_lemur.atomic_io import torch_save_atomically, write_atomically
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.csv_logging import ResumableCSVOutputFormat
 from sb3_lemur.metrics.front import non_dominated_mask
@@ -310,6 +310,26 @@ class MORLDPopulation:
         self.log()
         return collected >= steps
 
+    def _single_learner_turn(self, learner: BaseAlgorithm, steps: int, callback: BaseCallback | None = None) -> bool:
+        """A turn of a population that is one learner (Envelope's network, FPbRL's PPO): it collects and trains for
+        ``steps`` env steps, then the members are evaluated and the record logged.
+
+        :param learner: the SB3 algorithm
+        :param steps: env steps
+        :param callback: SB3 callback for its ``learn``
+        :return: False if a callback asked to stop
+        """
+        start = time.perf_counter()
+        before = learner.num_timesteps
+        learner.learn(steps, callback=callback, reset_num_timesteps=False, progress_bar=False)
+        collected = learner.num_timesteps - before
+        self.num_timesteps += collected
+        self.timings["train_seconds"] += time.perf_counter() - start
+        self.evaluate()
+        self.iteration += 1
+        self.log()
+        return collected >= steps
+
     def evaluate(self) -> list[MemberEvaluation]:
         """Evaluate every member; offer each to the Pareto archive (on discounted learned returns, as MORL/D)."""
         start = time.perf_counter()
@@ -420,8 +440,7 @@ class MORLDPopulation:
             "member_timesteps": [int(m.num_timesteps) for m in self.members],
         }
         write_atomically(path / "population.json", json.dumps(state, indent=2))
-        th.save(self.archive.entries, path / "archive.pt.tmp")
-        os.replace(path / "archive.pt.tmp", path / "archive.pt")
+        torch_save_atomically(self.archive.entries, path / "archive.pt")
 
     def load_members(self, directory: str | os.PathLike) -> None:
         """Restore what :meth:`save` wrote into this (identically configured) population.

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
-from sb3_lemur.atomic_io import write_atomically
+from sb3_lemur.atomic_io import torch_save_atomically, write_atomically
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.reward_models.config import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
@@ -146,10 +146,7 @@ def save_teacher_model(model: TeacherRewardModel, path: str | os.PathLike) -> No
         "config": model.config.to_dict(),
         "state_dict": {k: v.cpu() for k, v in model.state_dict().items()},
     }
-    target = Path(path)
-    tmp = target.with_suffix(target.suffix + ".tmp")
-    th.save(payload, tmp)
-    os.replace(tmp, target)
+    torch_save_atomically(payload, path)
 
 
 def load_teacher_model(
