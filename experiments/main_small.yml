@@ -17,3 +17,4 @@ runs:
   - {name: pbmorl_naive, algo: pbmorl_naive, env: mo-two-goal-point-v0}
   - {name: pbmorl_utilitarian, algo: pbmorl_utilitarian, env: mo-two-goal-point-v0}
   - {name: fpbrl, algo: fpbrl, env: mo-two-goal-point-v0}
+  - {name: moral, algo: moral, env: mo-two-goal-point-v0}
