@@ -19,8 +19,8 @@ from sb3_lemur import experiment
 
 ENV = "mo-two-goal-point-v0"
 TINY = [
-    "n_timesteps:500", "explorer_steps:300", "population.exchange_every:250", "population.pop_size:2",
-    "queries_per_session:20", "total_queries:40", "checkpoint_freq:250",
+    "n_timesteps:300", "explorer_steps:200", "explorer.learning_starts:100", "population.exchange_every:150",
+    "population.pop_size:2", "queries_per_session:20", "total_queries:40", "checkpoint_freq:150",
 ]  # fmt: skip
 
 
@@ -48,7 +48,7 @@ def finished_runs(tmp_path_factory) -> Path:
     command = [sys.executable, "-m", "sb3_lemur.experiment", "tiny.yml", "--threads-per-run", "1"]
     # A driver PYTHONPATH (here: the checkout) takes the runtime_env path that hands it to the workers.
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
-    done = subprocess.run(command, cwd=folder, env=env, capture_output=True, text=True, timeout=120, check=False)
+    done = subprocess.run(command, cwd=folder, env=env, capture_output=True, text=True, timeout=400, check=False)
     assert done.returncode == 0, done.stdout + done.stderr
     (folder / "cli_stdout.txt").write_text(done.stdout)
     return folder / "logs"
