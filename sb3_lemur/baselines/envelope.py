@@ -871,27 +871,6 @@ class EnvelopePopulation(MORLDPopulation):
         self.members: list[EnvelopeMember] = []  # type: ignore[assignment]
         self._build_members()
 
-    def _set_reporting(
-        self,
-        teacher_weights: np.ndarray | None,
-        teacher_names: list[str] | None,
-        ref_point: np.ndarray | None,
-        objective_names: list[str] | None,
-    ) -> None:
-        self.teacher_weights = None if teacher_weights is None else np.asarray(teacher_weights, dtype=np.float32)
-        n_teachers = self.m if self.teacher_weights is None else len(self.teacher_weights)
-        self.teacher_names = teacher_names or [str(j) for j in range(n_teachers)]
-        if len(self.teacher_names) != n_teachers:
-            raise ValueError(f"{len(self.teacher_names)} teacher names for {n_teachers} teachers: give one name per teacher")
-        self.objective_names = objective_names or (
-            self.teacher_names if n_teachers == self.m else [str(j) for j in range(self.m)]
-        )
-        if len(self.objective_names) != self.m:
-            raise ValueError(f"{len(self.objective_names)} objective names for a {self.m}-dim reward: give one per component")
-        self.ref_point = None if ref_point is None else np.asarray(ref_point, dtype=np.float64)
-        if self.ref_point is not None and len(self.ref_point) != n_teachers:
-            raise ValueError(f"ref_point has {len(self.ref_point)} entries, expected {n_teachers} (one per teacher)")
-
     def _build_members(self) -> None:
         self.members = [EnvelopeMember(self.model, weight) for weight in self.weights]  # type: ignore[misc]
 

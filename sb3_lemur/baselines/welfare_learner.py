@@ -16,7 +16,7 @@ import torch as th
 
 from sb3_lemur.atomic_io import torch_save_atomically
 from sb3_lemur.baselines.ggf import ggf, ggf_weights
-from sb3_lemur.baselines.welfare_model import WelfareRewardModel, WelfareTrainer, WelfareVectorReward
+from sb3_lemur.baselines.welfare_model import WELFARE_TEACHER, WelfareRewardModel, WelfareTrainer, WelfareVectorReward
 from sb3_lemur.preferences.datasets import PreferenceDataset
 from sb3_lemur.preferences.segments import EpisodeStore, SegmentBatch
 from sb3_lemur.preferences.teachers import EQUAL, PREFERS_FIRST, PREFERS_SECOND, Teacher
@@ -24,7 +24,7 @@ from sb3_lemur.reward_learner import FeedbackReport, PreferenceRewardLearner
 from sb3_lemur.reward_models.config import RewardModelConfig
 from sb3_lemur.reward_models.training import FitResult, PreferenceData
 
-WELFARE = "welfare"
+WELFARE = WELFARE_TEACHER
 
 
 class WelfareTeacher:

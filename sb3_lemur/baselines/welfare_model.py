@@ -9,31 +9,25 @@ permutation: component j need not be teacher j's utility (reports match them, se
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Sequence
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from torch import nn
-from torch.nn import functional as F
 
 from sb3_lemur.atomic_io import torch_save_atomically
 from sb3_lemur.baselines.ggf import ggf, ggf_weights
-from sb3_lemur.preferences.teachers import EQUAL
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.reward_models.config import RewardModelConfig
-from sb3_lemur.reward_models.teacher_model import MIN_STD, build_mlp
-from sb3_lemur.reward_models.training import FitResult, PreferenceData
+from sb3_lemur.reward_models.teacher_model import StandardizedTransitionInputs, build_mlp, space_dims
+from sb3_lemur.reward_models.training import PreferenceTrainer
 
 MODEL_FORMAT = "sb3-lemur-welfare-model"
+WELFARE_TEACHER = "welfare"
 
 
-class WelfareRewardModel(nn.Module):
-    """r_hat(s, a, s') in R^K: one MLP with K outputs over standardised inputs (as :class:`TeacherRewardModel`).
-
-    Discrete actions are one-hot encoded; the input statistics are module buffers, refitted on the labelled
-    segments before every fit, so they are saved with the model.
+class WelfareRewardModel(StandardizedTransitionInputs):
+    """r_hat(s, a, s') in R^K: one MLP with K outputs over the standardised inputs every reward model here shares.
 
     :param obs_dim: observation features
     :param action_dim: continuous action dimension, or 1 for a discrete action
@@ -44,11 +38,9 @@ class WelfareRewardModel(nn.Module):
     :param n_actions: number of discrete actions, None for continuous actions
     """
 
-    obs_mean: th.Tensor
-    obs_std: th.Tensor
-    action_mean: th.Tensor
-    action_std: th.Tensor
     omega: th.Tensor
+    teacher_name = WELFARE_TEACHER  # how the shared trainer's messages name it
+    is_weight_conditioned = False
 
     def __init__(
         self,
@@ -59,20 +51,10 @@ class WelfareRewardModel(nn.Module):
         config: RewardModelConfig | None = None,
         n_actions: int | None = None,
     ):
-        super().__init__()
-        self.config = config or RewardModelConfig()
-        self.obs_dim = int(obs_dim)
-        self.action_dim = int(action_dim)
+        super().__init__(obs_dim, action_dim, config, n_actions)
         self.n_objectives = int(n_objectives)
-        self.n_actions = None if n_actions is None else int(n_actions)
         self.register_buffer("omega", th.as_tensor(ggf_weights(self.n_objectives, omega), dtype=th.float32))
-        action_features = self.n_actions if self.n_actions is not None else self.action_dim
-        self.register_buffer("obs_mean", th.zeros(self.obs_dim))
-        self.register_buffer("obs_std", th.ones(self.obs_dim))
-        self.register_buffer("action_mean", th.zeros(action_features))
-        self.register_buffer("action_std", th.ones(action_features))
-        features = self.obs_dim * (2 if self.config.use_next_obs else 1) + action_features
-        self.net = build_mlp(features, self.config.hidden_sizes, self.n_objectives)
+        self.net = build_mlp(self.input_dim, self.config.hidden_sizes, self.n_objectives)
 
     @classmethod
     def from_spaces(
@@ -91,52 +73,12 @@ class WelfareRewardModel(nn.Module):
         :param omega: (K,) GGF weights
         :param config: hyperparameters
         """
-        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
-            raise ValueError(f"reward models need a flat Box observation space, got {observation_space}; flatten it first")
-        obs_dim = observation_space.shape[0]
-        if isinstance(action_space, spaces.Discrete):
-            return cls(obs_dim, 1, n_objectives, omega, config, n_actions=int(action_space.n))
-        if isinstance(action_space, spaces.Box) and len(action_space.shape) == 1:
-            return cls(obs_dim, action_space.shape[0], n_objectives, omega, config)
-        raise ValueError(f"reward models support flat Box or Discrete action spaces, got {action_space}")
-
-    @property
-    def device(self) -> th.device:
-        """Where the parameters live."""
-        return self.omega.device
-
-    def _action_features(self, actions: th.Tensor) -> th.Tensor:
-        if self.n_actions is None:
-            return actions
-        indices = actions.reshape(actions.shape[:-1]).long() if actions.shape[-1] == 1 else actions.long()
-        return F.one_hot(indices, self.n_actions).to(th.float32)
-
-    @th.no_grad()
-    def fit_normalizer(self, observations: np.ndarray, actions: np.ndarray) -> None:
-        """Set the input statistics from data.
-
-        :param observations: (..., obs_dim) states
-        :param actions: (..., action_dim) actions as stored in the buffer
-        """
-        if not self.config.normalize_inputs:
-            return
-        obs = th.as_tensor(observations, dtype=th.float32, device=self.device).reshape(-1, self.obs_dim)
-        self.obs_mean.copy_(obs.mean(0))
-        self.obs_std.copy_(obs.std(0).clamp_min(MIN_STD) if len(obs) > 1 else th.ones_like(self.obs_std))
-        if self.n_actions is None:
-            act = th.as_tensor(actions, dtype=th.float32, device=self.device).reshape(-1, self.action_dim)
-            self.action_mean.copy_(act.mean(0))
-            self.action_std.copy_(act.std(0).clamp_min(MIN_STD) if len(act) > 1 else th.ones_like(self.action_std))
+        obs_dim, action_dim, n_actions = space_dims(observation_space, action_space)
+        return cls(obs_dim, action_dim, n_objectives, omega, config, n_actions=n_actions)
 
     def forward(self, observations: th.Tensor, actions: th.Tensor, next_observations: th.Tensor | None = None) -> th.Tensor:
         """The K-dim reward of transitions, (..., K) from (..., obs_dim) inputs."""
-        parts = [(observations.to(th.float32) - self.obs_mean) / self.obs_std]
-        if self.config.use_next_obs:
-            if next_observations is None:
-                raise ValueError("this reward model was built with use_next_obs=True: pass next_observations")
-            parts.append((next_observations.to(th.float32) - self.obs_mean) / self.obs_std)
-        parts.append((self._action_features(actions.to(th.float32)) - self.action_mean) / self.action_std)
-        return self.net(th.cat(parts, dim=-1))
+        return self.net(self.features(observations, actions, next_observations))
 
     def segment_returns(
         self, observations: th.Tensor, actions: th.Tensor, next_observations: th.Tensor | None = None
@@ -199,65 +141,21 @@ class WelfareRewardModel(nn.Module):
         self.load_state_dict(payload["state_dict"])
 
 
-class WelfareTrainer:
-    """Fits a :class:`WelfareRewardModel` on welfare labels; owns its Adam optimiser (online updates continue it).
+class WelfareTrainer(PreferenceTrainer):
+    """Fits a :class:`WelfareRewardModel` on welfare labels with :class:`PreferenceTrainer`'s loop (its Adam optimiser
+    continues across online updates); a segment's score is the GGF welfare of its summed K-dim reward.
 
     :param model: the welfare model
     :param rng: generator for minibatch order (seeded from the run seed)
     """
 
-    def __init__(self, model: WelfareRewardModel, rng: np.random.Generator):
-        self.model = model
-        self.rng = rng
-        config = model.config
-        self.optimizer = th.optim.Adam(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    model: WelfareRewardModel  # type: ignore[assignment]
 
-    def fit(self, data: PreferenceData, epochs: int) -> FitResult:
-        """Minimise the welfare Bradley-Terry cross-entropy for ``epochs`` passes, minibatches of ``config.batch_size``.
-
-        :param data: the welfare labels
-        :param epochs: number of epochs
-        """
-        start = time.perf_counter()
-        n = len(data)
-        if n == 0:
-            raise ValueError("the welfare teacher has no labelled pairs yet: collect feedback before fitting")
+    def _pair_scores(
+        self, first: tuple[th.Tensor, ...], second: tuple[th.Tensor, ...], anchors: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor]:
         model = self.model
-        model.fit_normalizer(
-            np.concatenate([data.observations0, data.observations1]), np.concatenate([data.actions0, data.actions1])
-        )
-        arrays = [data.observations0, data.actions0, data.next_observations0]
-        arrays += [data.observations1, data.actions1, data.next_observations1, data.labels]
-        obs0, act0, next0, obs1, act1, next1, labels = (
-            th.as_tensor(np.array(a, dtype=np.float32), device=model.device) for a in arrays
-        )
-        model.train()
-        loss_sum, correct, counted = 0.0, 0, 0
-        for _ in range(epochs):
-            order = th.as_tensor(self.rng.permutation(n), device=model.device)
-            loss_sum, correct, counted = 0.0, 0, 0
-            for begin in range(0, n, model.config.batch_size):
-                idx = order[begin : begin + model.config.batch_size]
-                welfare0 = model.welfare(model.segment_returns(obs0[idx], act0[idx], next0[idx]))
-                welfare1 = model.welfare(model.segment_returns(obs1[idx], act1[idx], next1[idx]))
-                loss = F.binary_cross_entropy_with_logits(welfare1 - welfare0, labels[idx])
-                self.optimizer.zero_grad()
-                loss.backward()
-                self.optimizer.step()
-                with th.no_grad():
-                    loss_sum += loss.item() * len(idx)
-                    decided = labels[idx] != EQUAL
-                    prefers_second = welfare1 > welfare0
-                    correct += int((prefers_second[decided] == (labels[idx][decided] > EQUAL)).sum())
-                    counted += int(decided.sum())
-        model.eval()
-        return FitResult(
-            loss=loss_sum / n,
-            accuracy=correct / counted if counted else float("nan"),
-            epochs=epochs,
-            n_queries=n,
-            seconds=time.perf_counter() - start,
-        )
+        return model.welfare(model.segment_returns(*first))[None], model.welfare(model.segment_returns(*second))[None]
 
 
 class WelfareVectorReward(TransitionReward):

@@ -224,11 +224,7 @@ class WelfarePPOPopulation(MORLDPopulation):
         self.shared_buffer = True
         self.eval_episodes = eval_episodes
         self.gamma = gamma
-        self.teacher_weights = None if teacher_weights is None else np.asarray(teacher_weights, dtype=np.float32)
-        n_teachers = self.m if self.teacher_weights is None else len(self.teacher_weights)
-        self.teacher_names = teacher_names or [str(j) for j in range(n_teachers)]
-        self.objective_names = objective_names or [str(j) for j in range(self.m)]
-        self.ref_point = None if ref_point is None else np.asarray(ref_point, dtype=np.float64)
+        self._set_reporting(teacher_weights, teacher_names, ref_point, objective_names)
         self.weight_init = "mean"
         self.seed = seed
         self.verbose = verbose

@@ -143,17 +143,7 @@ class MORLDPopulation:
         self.shared_buffer = shared_buffer
         self.eval_episodes = eval_episodes
         self.gamma = gamma
-        self.teacher_weights = None if teacher_weights is None else np.asarray(teacher_weights, dtype=np.float32)
-        n_teachers = self.m if self.teacher_weights is None else len(self.teacher_weights)
-        self.teacher_names = teacher_names or [str(j) for j in range(n_teachers)]
-        if len(self.teacher_names) != n_teachers:
-            raise ValueError(f"{len(self.teacher_names)} teacher names for {n_teachers} teachers: give one name per teacher")
-        self.objective_names = objective_names or (
-            self.teacher_names if n_teachers == self.m else [str(j) for j in range(self.m)]
-        )
-        self.ref_point = None if ref_point is None else np.asarray(ref_point, dtype=np.float64)
-        if self.ref_point is not None and len(self.ref_point) != n_teachers:
-            raise ValueError(f"ref_point has {len(self.ref_point)} entries, expected {n_teachers} (one per teacher)")
+        self._set_reporting(teacher_weights, teacher_names, ref_point, objective_names)
         if weight_init not in ("spread", "mean"):
             raise ValueError(f"weight_init {weight_init!r} is unknown: use 'spread' or 'mean'")
         self.weight_init = weight_init
@@ -192,6 +182,34 @@ class MORLDPopulation:
             self.members.append(member)
 
     # ------------------------------------------------------------------ structure
+    def _set_reporting(
+        self,
+        teacher_weights: np.ndarray | None,
+        teacher_names: list[str] | None,
+        ref_point: np.ndarray | None,
+        objective_names: list[str] | None,
+    ) -> None:
+        """What evaluation reports: ground-truth teacher weights and names, objective names, reference point (checked).
+
+        :param teacher_weights: (m_teachers, d) or None
+        :param teacher_names: one per teacher (default "0", "1", ...)
+        :param ref_point: one entry per teacher, or None
+        :param objective_names: one per learned reward component (default: the teacher names when they match)
+        """
+        self.teacher_weights = None if teacher_weights is None else np.asarray(teacher_weights, dtype=np.float32)
+        n_teachers = self.m if self.teacher_weights is None else len(self.teacher_weights)
+        self.teacher_names = teacher_names or [str(j) for j in range(n_teachers)]
+        if len(self.teacher_names) != n_teachers:
+            raise ValueError(f"{len(self.teacher_names)} teacher names for {n_teachers} teachers: give one name per teacher")
+        self.objective_names = objective_names or (
+            self.teacher_names if n_teachers == self.m else [str(j) for j in range(self.m)]
+        )
+        if len(self.objective_names) != self.m:
+            raise ValueError(f"{len(self.objective_names)} objective names for a {self.m}-dim reward: give one per component")
+        self.ref_point = None if ref_point is None else np.asarray(ref_point, dtype=np.float64)
+        if self.ref_point is not None and len(self.ref_point) != n_teachers:
+            raise ValueError(f"ref_point has {len(self.ref_point)} entries, expected {n_teachers} (one per teacher)")
+
     def _initial_weights(self) -> np.ndarray:
         if self.weight_init == "mean":
             return np.full((self.pop_size, self.m), 1.0 / self.m, dtype=np.float32)

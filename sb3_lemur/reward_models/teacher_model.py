@@ -30,7 +30,99 @@ def build_mlp(input_dim: int, hidden_sizes: list[int], output_dim: int) -> nn.Se
     return nn.Sequential(*layers)
 
 
-class TeacherRewardModel(nn.Module):
+def space_dims(observation_space: spaces.Space, action_space: spaces.Space) -> tuple[int, int, int | None]:
+    """(obs_dim, action_dim, n_actions) of an env's spaces for a reward model; ``n_actions`` is None for Box actions.
+
+    :param observation_space: a flat Box
+    :param action_space: a flat Box or a Discrete
+    :raises ValueError: for any other space, naming it
+    """
+    if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+        raise ValueError(f"reward models need a flat Box observation space, got {observation_space}; flatten it first")
+    if isinstance(action_space, spaces.Discrete):
+        return observation_space.shape[0], 1, int(action_space.n)
+    if isinstance(action_space, spaces.Box) and len(action_space.shape) == 1:
+        return observation_space.shape[0], action_space.shape[0], None
+    raise ValueError(f"reward models support flat Box or Discrete action spaces, got {action_space}")
+
+
+class StandardizedTransitionInputs(nn.Module):
+    """The inputs every learned reward model here shares: (s, [s'], a) standardised with statistics that are module
+    buffers (``obs_mean`` ...: saved with the model, refitted on the labelled segments before each fit); discrete actions
+    are one-hot encoded.
+
+    :param obs_dim: observation features
+    :param action_dim: continuous action dimension, or 1 for a discrete action
+    :param config: ``normalize_inputs`` and ``use_next_obs`` are read
+    :param n_actions: number of discrete actions, None for continuous actions
+    """
+
+    obs_mean: th.Tensor
+    obs_std: th.Tensor
+    action_mean: th.Tensor
+    action_std: th.Tensor
+
+    def __init__(
+        self, obs_dim: int, action_dim: int, config: RewardModelConfig | None = None, n_actions: int | None = None
+    ) -> None:
+        super().__init__()
+        self.config = config or RewardModelConfig()
+        self.obs_dim = int(obs_dim)
+        self.action_dim = int(action_dim)
+        self.n_actions = None if n_actions is None else int(n_actions)
+        action_features = self.n_actions if self.n_actions is not None else self.action_dim
+        self.register_buffer("obs_mean", th.zeros(self.obs_dim))
+        self.register_buffer("obs_std", th.ones(self.obs_dim))
+        self.register_buffer("action_mean", th.zeros(action_features))
+        self.register_buffer("action_std", th.ones(action_features))
+        self.input_dim = self.obs_dim * (2 if self.config.use_next_obs else 1) + action_features
+
+    @property
+    def device(self) -> th.device:
+        """Where the parameters live."""
+        return self.obs_mean.device
+
+    def _action_features(self, actions: th.Tensor) -> th.Tensor:
+        if self.n_actions is None:
+            return actions
+        indices = actions.reshape(actions.shape[:-1]).long() if actions.shape[-1] == 1 else actions.long()
+        return nn.functional.one_hot(indices, self.n_actions).to(th.float32)
+
+    @th.no_grad()
+    def fit_normalizer(self, observations: np.ndarray, actions: np.ndarray) -> None:
+        """Set the input statistics from data (called before each fit on the labelled segments).
+
+        :param observations: (..., obs_dim) states
+        :param actions: (..., action_dim) actions as stored in the buffer
+        """
+        if not self.config.normalize_inputs:
+            return
+        obs = th.as_tensor(observations, dtype=th.float32, device=self.device).reshape(-1, self.obs_dim)
+        self.obs_mean.copy_(obs.mean(0))
+        self.obs_std.copy_(obs.std(0).clamp_min(MIN_STD) if len(obs) > 1 else th.ones_like(self.obs_std))
+        if self.n_actions is None:
+            act = th.as_tensor(actions, dtype=th.float32, device=self.device).reshape(-1, self.action_dim)
+            self.action_mean.copy_(act.mean(0))
+            self.action_std.copy_(act.std(0).clamp_min(MIN_STD) if len(act) > 1 else th.ones_like(self.action_std))
+
+    def features(self, observations: th.Tensor, actions: th.Tensor, next_observations: th.Tensor | None = None) -> th.Tensor:
+        """Normalised model inputs for any leading shape.
+
+        :param observations: (..., obs_dim)
+        :param actions: (..., action_dim)
+        :param next_observations: (..., obs_dim), used only with ``use_next_obs``
+        """
+        observations = observations.to(th.float32)
+        parts = [(observations - self.obs_mean) / self.obs_std]
+        if self.config.use_next_obs:
+            if next_observations is None:
+                raise ValueError("this reward model was built with use_next_obs=True: pass next_observations")
+            parts.append((next_observations.to(th.float32) - self.obs_mean) / self.obs_std)
+        parts.append((self._action_features(actions.to(th.float32)) - self.action_mean) / self.action_std)
+        return th.cat(parts, dim=-1)
+
+
+class TeacherRewardModel(StandardizedTransitionInputs):
     """Teacher j's reward model.
 
     ``"weight_conditioned"``: an MLP f_j(s, a, w) -> R^d predicting the native objective vector; the teacher's utility is
@@ -49,10 +141,6 @@ class TeacherRewardModel(nn.Module):
     :param teacher_name: for messages and files
     """
 
-    obs_mean: th.Tensor
-    obs_std: th.Tensor
-    action_mean: th.Tensor
-    action_std: th.Tensor
     anchor: th.Tensor
 
     def __init__(
@@ -64,21 +152,12 @@ class TeacherRewardModel(nn.Module):
         n_actions: int | None = None,
         teacher_name: str = "teacher",
     ):
-        super().__init__()
-        self.config = config or RewardModelConfig()
-        self.obs_dim = int(obs_dim)
-        self.action_dim = int(action_dim)
-        self.n_actions = None if n_actions is None else int(n_actions)
+        super().__init__(obs_dim, action_dim, config, n_actions)
         self.teacher_name = teacher_name
         anchor_array = check_weight(anchor, None, name=f"anchor of teacher {teacher_name!r}")
         self.native_dim = len(anchor_array)
         self.register_buffer("anchor", th.as_tensor(anchor_array))
-        action_features = self.n_actions if self.n_actions is not None else self.action_dim
-        self.register_buffer("obs_mean", th.zeros(self.obs_dim))
-        self.register_buffer("obs_std", th.ones(self.obs_dim))
-        self.register_buffer("action_mean", th.zeros(action_features))
-        self.register_buffer("action_std", th.ones(action_features))
-        features = self.obs_dim * (2 if self.config.use_next_obs else 1) + action_features
+        features = self.input_dim
         if self.config.kind == "weight_conditioned":
             self.members = nn.ModuleList([build_mlp(features + self.native_dim, self.config.hidden_sizes, self.native_dim)])
         else:
@@ -103,63 +182,13 @@ class TeacherRewardModel(nn.Module):
         :param config: hyperparameters
         :param teacher_name: the teacher's name
         """
-        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
-            raise ValueError(f"reward models need a flat Box observation space, got {observation_space}; flatten it first")
-        if isinstance(action_space, spaces.Discrete):
-            return cls(observation_space.shape[0], 1, anchor, config, n_actions=int(action_space.n), teacher_name=teacher_name)
-        if isinstance(action_space, spaces.Box) and len(action_space.shape) == 1:
-            return cls(observation_space.shape[0], action_space.shape[0], anchor, config, teacher_name=teacher_name)
-        raise ValueError(f"reward models support flat Box or Discrete action spaces, got {action_space}")
+        obs_dim, action_dim, n_actions = space_dims(observation_space, action_space)
+        return cls(obs_dim, action_dim, anchor, config, n_actions=n_actions, teacher_name=teacher_name)
 
     @property
     def is_weight_conditioned(self) -> bool:
         """True for LEMUR's weight-conditioned model."""
         return self.config.kind == "weight_conditioned"
-
-    @property
-    def device(self) -> th.device:
-        """Where the parameters live."""
-        return self.anchor.device
-
-    # ------------------------------------------------------------------ inputs
-    def _action_features(self, actions: th.Tensor) -> th.Tensor:
-        if self.n_actions is None:
-            return actions
-        indices = actions.reshape(actions.shape[:-1]).long() if actions.shape[-1] == 1 else actions.long()
-        return nn.functional.one_hot(indices, self.n_actions).to(th.float32)
-
-    @th.no_grad()
-    def fit_normalizer(self, observations: np.ndarray, actions: np.ndarray) -> None:
-        """Set the input statistics from data (called before each fit on the labelled segments).
-
-        :param observations: (..., obs_dim) states
-        :param actions: (..., action_dim) actions as stored in the buffer
-        """
-        if not self.config.normalize_inputs:
-            return
-        obs = th.as_tensor(observations, dtype=th.float32, device=self.device).reshape(-1, self.obs_dim)
-        act = self._action_features(th.as_tensor(actions, dtype=th.float32, device=self.device).reshape(-1, self.action_dim))
-        self.obs_mean.copy_(obs.mean(0))
-        self.obs_std.copy_(obs.std(0).clamp_min(MIN_STD) if len(obs) > 1 else th.ones_like(self.obs_std))
-        if self.n_actions is None:
-            self.action_mean.copy_(act.mean(0))
-            self.action_std.copy_(act.std(0).clamp_min(MIN_STD) if len(act) > 1 else th.ones_like(self.action_std))
-
-    def features(self, observations: th.Tensor, actions: th.Tensor, next_observations: th.Tensor | None = None) -> th.Tensor:
-        """Normalised model inputs for any leading shape.
-
-        :param observations: (..., obs_dim)
-        :param actions: (..., action_dim)
-        :param next_observations: (..., obs_dim), used only with ``use_next_obs``
-        """
-        observations = observations.to(th.float32)
-        parts = [(observations - self.obs_mean) / self.obs_std]
-        if self.config.use_next_obs:
-            if next_observations is None:
-                raise ValueError("this reward model was built with use_next_obs=True: pass next_observations")
-            parts.append((next_observations.to(th.float32) - self.obs_mean) / self.obs_std)
-        parts.append((self._action_features(actions.to(th.float32)) - self.action_mean) / self.action_std)
-        return th.cat(parts, dim=-1)
 
     # ------------------------------------------------------------------ outputs
     def member_utilities(

@@ -84,6 +84,20 @@ class PreferenceTrainer:
         config = model.config
         self.optimizer = th.optim.Adam(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
 
+    def _pair_scores(
+        self, first: tuple[th.Tensor, ...], second: tuple[th.Tensor, ...], anchors: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """(K, B) scores of a minibatch's first and second segments, whose difference is the Bradley-Terry logit: the
+        summed utilities, under one Dirichlet conditioning per pair for the weight-conditioned model.
+
+        :param first: (obs, actions, next_obs) of the first segments, (B, H, ...)
+        :param second: the same for the second segments
+        :param anchors: (B, d) the labels' teachers' weights, or None for the model's anchor
+        """
+        model = self.model
+        cond = model.sample_conditionings(len(first[0]), self.rng, anchors) if model.is_weight_conditioned else None
+        return model.segment_returns(*first, cond, anchors), model.segment_returns(*second, cond, anchors)
+
     def _tensors(self, data: PreferenceData) -> list[th.Tensor]:
         device = self.model.device
         arrays = [data.observations0, data.actions0, data.next_observations0]
@@ -122,9 +136,7 @@ class PreferenceTrainer:
             for begin in range(0, n, batch_size):
                 idx = order[begin : begin + batch_size]
                 rows = None if label_anchors is None else label_anchors[idx]
-                cond = model.sample_conditionings(len(idx), self.rng, rows) if model.is_weight_conditioned else None
-                r0 = model.segment_returns(obs0[idx], act0[idx], next0[idx], cond, rows)
-                r1 = model.segment_returns(obs1[idx], act1[idx], next1[idx], cond, rows)
+                r0, r1 = self._pair_scores((obs0[idx], act0[idx], next0[idx]), (obs1[idx], act1[idx], next1[idx]), rows)
                 loss = bradley_terry_loss(r0, r1, labels[idx])
                 self.optimizer.zero_grad()
                 loss.backward()
