@@ -94,12 +94,18 @@ def make_member(
     :param member_class: force a class (e.g. ``SAC``); None picks by action space
     :param target_entropy_scale: see above; cannot be combined with an explicit ``target_entropy``
     :param sac_kwargs: the remaining SAC constructor arguments (``learning_rate``, ``replay_buffer_class``, ...);
-        ``critic_learning_rate`` picks :class:`TwoRateSAC` (a ``SAC`` subclass) for Box actions
+        ``critic_learning_rate`` picks :class:`TwoRateSAC` (a ``SAC`` subclass) for Box actions; any of
+        ``ent_coef_learning_rate``, ``actor_update_freq``, ``vector_critic`` (with ``reward_dim``) picks
+        :class:`~sb3_lemur.morld.member_sac.MemberSAC`
     :raises ValueError: for an action space no member supports, or ``SAC`` forced on a Discrete space
     """
+    from sb3_lemur.morld.member_sac import MEMBER_SAC_OPTIONS, MemberSAC, uses_member_sac
+
     forced_sac = member_class is not None and issubclass(member_class, SAC)
     space = check_sac_action_space(env, allow_discrete=not forced_sac)
     critic_learning_rate = sac_kwargs.pop("critic_learning_rate", None)
+    member_options = {key: sac_kwargs.pop(key) for key in MEMBER_SAC_OPTIONS if key in sac_kwargs}
+    reward_dim = sac_kwargs.pop("reward_dim", None)
     if member_class is None:
         member_class = SACDiscrete if isinstance(space, spaces.Discrete) else SAC
     if critic_learning_rate is not None:
@@ -107,6 +113,12 @@ def make_member(
             raise ValueError("critic_learning_rate is supported for continuous-action (SAC) members only")
         member_class = TwoRateSAC
         sac_kwargs["critic_learning_rate"] = critic_learning_rate
+    if uses_member_sac(member_options):
+        if not issubclass(member_class, SAC):
+            names = ", ".join(k for k in member_options)
+            raise ValueError(f"member.{names} are supported for continuous-action (SAC) members only: remove them")
+        member_class = MemberSAC
+        sac_kwargs.update(member_options, reward_dim=reward_dim)
     if target_entropy_scale is not None:
         if sac_kwargs.get("target_entropy", "auto") != "auto":
             raise ValueError("give either target_entropy or target_entropy_scale, not both")

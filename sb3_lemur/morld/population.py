@@ -172,6 +172,8 @@ class MORLDPopulation:
         kwargs.setdefault("gamma", gamma)
         # SB3 counts learning_starts in a member's own steps; here it counts transitions in the shared buffer.
         self.learning_starts = int(kwargs.pop("learning_starts", 0))
+        if kwargs.get("vector_critic"):
+            kwargs["reward_dim"] = self.m
         self.members: list[BaseAlgorithm] = []
         for index in range(pop_size):
             member = make_member(
