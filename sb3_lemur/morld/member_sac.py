@@ -121,6 +121,37 @@ class MemberSAC(TwoRateSAC):
             kwargs["policy_kwargs"] = {**(kwargs.get("policy_kwargs") or {}), "reward_dim": int(reward_dim)}
         super().__init__(policy, env, *args, **kwargs)
 
+    def set_reward_dim(self, reward_dim: int) -> None:
+        """Follow a change of the number of learned objectives (a teacher joined): the vector critics get one output
+        row per new objective, initialised to zero, so under the old objectives' weights the values are unchanged.
+
+        :param reward_dim: the new m
+        """
+        if not self.vector_critic or reward_dim == self.policy.reward_dim:  # type: ignore[attr-defined]
+            return
+        for critic in (self.critic, self.critic_target):
+            old_m = critic.reward_dim  # type: ignore[attr-defined]
+            for q_net in critic.q_networks:  # type: ignore[attr-defined]
+                last: nn.Linear = q_net[-1]
+                grown = nn.Linear(last.in_features, reward_dim).to(last.weight.device)
+                with th.no_grad():
+                    grown.weight.zero_()
+                    grown.bias.zero_()
+                    keep = min(old_m, reward_dim)
+                    grown.weight[:keep] = last.weight[:keep]
+                    grown.bias[:keep] = last.bias[:keep]
+                q_net[-1] = grown
+            critic.reward_dim = reward_dim  # type: ignore[attr-defined]
+            critic.scalarization_weight = th.full((reward_dim,), 1.0 / reward_dim, device=self.device)
+        self.policy.reward_dim = reward_dim  # type: ignore[attr-defined]
+        self.policy_kwargs["reward_dim"] = reward_dim
+        # The critic's parameters changed: a fresh Adam over them (the actor's and temperature's are kept).
+        lr = self.critic_learning_rate if self.critic_learning_rate is not None else self.lr_schedule(1)
+        self.critic.optimizer = self.policy.optimizer_class(
+            self.critic.parameters(), lr=lr, **self.policy.optimizer_kwargs
+        )  # fmt: skip
+        self._create_aliases()
+
     def _update_learning_rate(self, optimizers: Any) -> None:
         super()._update_learning_rate(optimizers)
         if self.ent_coef_learning_rate is not None and self.ent_coef_optimizer is not None:

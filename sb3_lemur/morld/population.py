@@ -267,6 +267,9 @@ class MORLDPopulation:
         for storage in self.storages:
             storage.set_reward_function(reward_function)
         self.weights = np.zeros((self.pop_size, self.m), dtype=np.float32)
+        for member in self.members:
+            if hasattr(member, "set_reward_dim"):
+                member.set_reward_dim(self.m)  # vector critics grow an output per new objective
         for index in range(self.pop_size):
             self.set_weight(index, new_weights[index])
         self.archive = ParetoArchive()
