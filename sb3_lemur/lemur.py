@@ -315,8 +315,13 @@ class LEMUR:
             train_freq=member.train_freq, gradient_steps=member.gradient_steps, policy_kwargs=dict(net_arch=member.net_arch),
             device=config.device,
         )  # fmt: skip
-        if member.critic_learning_rate is not None and not hasattr(self.env.action_space, "n"):
-            member_kwargs["critic_learning_rate"] = member.critic_learning_rate
+        if not hasattr(self.env.action_space, "n"):  # MO-SAC's options apply to continuous-action members
+            if member.critic_learning_rate is not None:
+                member_kwargs["critic_learning_rate"] = member.critic_learning_rate
+            member_kwargs.update(
+                ent_coef_learning_rate=member.ent_coef_learning_rate, actor_update_freq=member.actor_update_freq,
+                vector_critic=member.vector_critic,
+            )  # fmt: skip
         if member.target_entropy_scale is not None:
             member_kwargs["target_entropy_scale"] = member.target_entropy_scale
         return member_kwargs
