@@ -34,12 +34,15 @@ default: &default
     shared_buffer: true
     relabel: true
     scalarization: ws
+  # Not the paper's table (lr 3e-4 / Q lr 3e-4, batch 1024, target entropy scale 0.3): at the budgets that fit on a
+  # CPU those members do not learn to run on MO-HalfCheetah, while these match morl-baselines' MO-SAC per env step
+  # (bench/sample_efficiency.py, README "Sample efficiency"). The paper's values: -conf zoo_configs/paper/lemur.yml.
   member:
     learning_rate: !!float 3e-4
-    critic_learning_rate: !!float 3e-4
-    batch_size: 1024
+    critic_learning_rate: !!float 1e-3   # MO-SAC's q_lr
+    batch_size: 256
     gamma: 0.99
-    target_entropy_scale: 0.3
+    target_entropy_scale: null          # SB3's "auto", -action_dim, as MO-SAC
     net_arch: [256, 256]
 
 mo-halfcheetah-v5:

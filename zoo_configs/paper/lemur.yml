@@ -1,0 +1,11 @@
+# The paper's member hyperparameters (Appendix E, "Multi-Objective Policy Optimization") where zoo_configs/lemur.yml
+# departs from them; everything else comes from zoo_configs/lemur.yml. Use it with any algo that starts from LEMUR's
+# block (lemur, oracle, ...):
+#
+#   python -m sb3_lemur.train --algo lemur --env mo-halfcheetah-v5 -conf zoo_configs/paper/lemur.yml
+#
+# Hopper, LunarLander and MetaWorld already use the paper's values in zoo_configs/lemur.yml.
+base_config: ../lemur
+
+mo-halfcheetah-v5:
+  member: {learning_rate: !!float 3e-4, critic_learning_rate: !!float 3e-4, batch_size: 1024, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}
