@@ -38,19 +38,20 @@ REF_POINT = np.array([-100.0, -500.0])
 
 # Our member variants: keyword arguments of every member (SB3 SAC hyperparameters, MemberSAC options).
 # "sb3" is the project's previous setting (SB3 SAC, one learning rate 3e-4, the paper's target_entropy_scale 0.3 read
-# as SB3's -0.3 * action_dim); each "+x" adds one of MO-SAC's differences; "default" is what the zoo configs now use.
+# as -0.3 * action_dim = -1.8 on MO-HalfCheetah); each "+x" adds one of MO-SAC's differences to it.
 OURS: dict[str, dict[str, Any]] = {
-    "sb3": dict(learning_rate=3e-4, target_entropy_scale=0.3),
+    "sb3": dict(learning_rate=3e-4, target_entropy=-1.8),
     "sb3+auto_entropy": dict(learning_rate=3e-4),
-    "sb3+q_lr": dict(learning_rate=3e-4, critic_learning_rate=1e-3, target_entropy_scale=0.3),
-    "sb3+actor_freq": dict(learning_rate=3e-4, target_entropy_scale=0.3, actor_update_freq=2),
-    "sb3+vector_critic": dict(learning_rate=3e-4, target_entropy_scale=0.3, vector_critic=True),
+    "sb3+q_lr": dict(learning_rate=3e-4, critic_learning_rate=1e-3, target_entropy=-1.8),
+    "sb3+actor_freq": dict(learning_rate=3e-4, target_entropy=-1.8, actor_update_freq=2),
+    "sb3+vector_critic": dict(learning_rate=3e-4, target_entropy=-1.8, vector_critic=True),
     "q_lr+auto_entropy": dict(learning_rate=3e-4, critic_learning_rate=1e-3),
+    "q_lr+ent_lr+auto_entropy": dict(learning_rate=3e-4, critic_learning_rate=1e-3, ent_coef_learning_rate=1e-3),
     "mosac": dict(
         learning_rate=3e-4, critic_learning_rate=1e-3, ent_coef_learning_rate=1e-3, actor_update_freq=2, vector_critic=True
     ),
     "default": dict(learning_rate=3e-4, critic_learning_rate=1e-3, ent_coef_learning_rate=1e-3, vector_critic=True),
-    "paper": dict(learning_rate=3e-4, critic_learning_rate=3e-4, target_entropy_scale=0.3, batch_size=1024),
+    "paper": dict(learning_rate=3e-4, critic_learning_rate=3e-4, target_entropy=-1.8, batch_size=1024),
 }
 # The peer's variants: MOSAC arguments. "default" is morl-baselines' (q_lr 1e-3) at batch 256; "paper" the paper's
 # Appendix E values on Cheetah (Q LR 3e-4, batch 1024).
