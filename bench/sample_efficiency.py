@@ -33,6 +33,9 @@ from typing import Any
 
 import numpy as np
 
+# Import the package next to this file (a worktree or a clone), not whichever copy pip installed.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 TEACHERS = np.array([[0.6, 0.4], [0.4, 0.6]])
 REF_POINT = np.array([-100.0, -500.0])
 
