@@ -50,6 +50,9 @@ OURS: dict[str, dict[str, Any]] = {
     "sb3+vector_critic": dict(learning_rate=3e-4, target_entropy=-1.8, vector_critic=True),
     "q_lr+auto_entropy": dict(learning_rate=3e-4, critic_learning_rate=1e-3),
     "q_lr+ent_lr+auto_entropy": dict(learning_rate=3e-4, critic_learning_rate=1e-3, ent_coef_learning_rate=1e-3),
+    "q_lr+ent_lr+auto_entropy+init": dict(
+        learning_rate=3e-4, critic_learning_rate=1e-3, ent_coef_learning_rate=1e-3, network_init="mo_sac"
+    ),
     "mosac": dict(
         learning_rate=3e-4, critic_learning_rate=1e-3, ent_coef_learning_rate=1e-3, actor_update_freq=2, vector_critic=True
     ),

@@ -8,8 +8,13 @@ Each option defaults to SB3's behaviour; together they reproduce morl-baselines'
   k steps, so they get as many updates as the critic (MO-SAC: ``policy_freq = 2``);
 - ``vector_critic``: critics with one output per learned objective, scalarised by the member's current weight before
   any loss, as MO-SAC's ``MOSoftQNetwork`` (the loss is on the scalarised value, so with a fixed weight this is a
-  re-parametrisation of a scalar critic; when PSA moves the weight, the critic's value moves with it).
+  re-parametrisation of a scalar critic; when PSA moves the weight, the critic's value moves with it);
+- ``network_init``: ``"sb3"`` (PyTorch's default layer init, as SB3's SAC) or ``"mo_sac"``: MO-SAC's (CleanRL's)
+  orthogonal weights with gain 1 and zero biases in every layer of the actor and the critics, and the actor's log-std
+  output starting at -1.5 (the middle of MO-SAC's tanh-squashed [-5, 2] range; SB3's starts near 0, so its first
+  policies are about 4.5 times noisier).
 """
+
 
 from __future__ import annotations
 
@@ -25,6 +30,17 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_lemur.morld.members import TwoRateSAC
+
+NETWORK_INITS = ("sb3", "mo_sac")
+MO_SAC_INITIAL_LOG_STD = -1.5
+
+
+def mo_sac_init(module: nn.Module) -> None:
+    """Orthogonal weights (gain 1) and zero biases in every linear layer of ``module``, as MO-SAC's ``layer_init``."""
+    for layer in module.modules():
+        if isinstance(layer, nn.Linear):
+            nn.init.orthogonal_(layer.weight, gain=1.0)
+            nn.init.zeros_(layer.bias)
 
 
 class VectorContinuousCritic(ContinuousCritic):
@@ -105,8 +121,12 @@ class MemberSAC(TwoRateSAC):
         actor_update_freq: int = 1,
         vector_critic: bool = False,
         reward_dim: int | None = None,
+        network_init: str = "sb3",
         **kwargs: Any,
     ):
+        if network_init not in NETWORK_INITS:
+            raise ValueError(f"member.network_init {network_init!r} is unknown: use one of {', '.join(NETWORK_INITS)}")
+        self.network_init = network_init
         if int(actor_update_freq) < 1:
             raise ValueError(f"member.actor_update_freq must be >= 1, got {actor_update_freq}")
         self.ent_coef_learning_rate = ent_coef_learning_rate
@@ -120,6 +140,16 @@ class MemberSAC(TwoRateSAC):
             policy = VectorCriticSACPolicy
             kwargs["policy_kwargs"] = {**(kwargs.get("policy_kwargs") or {}), "reward_dim": int(reward_dim)}
         super().__init__(policy, env, *args, **kwargs)
+        if network_init == "mo_sac" and kwargs.get("_init_setup_model", True):  # SB3's load restores the parameters
+            self._mo_sac_init()
+
+    def _mo_sac_init(self) -> None:
+        """Re-initialise actor and critics as MO-SAC does (see the module docstring); targets copy the critics."""
+        mo_sac_init(self.actor)
+        mo_sac_init(self.critic)
+        with th.no_grad():
+            self.actor.log_std.bias.fill_(MO_SAC_INITIAL_LOG_STD)  # type: ignore[union-attr]
+        self.critic_target.load_state_dict(self.critic.state_dict())
 
     def set_reward_dim(self, reward_dim: int) -> None:
         """Follow a change of the number of learned objectives (a teacher joined): the vector critics get one output
@@ -257,12 +287,12 @@ class MemberSAC(TwoRateSAC):
             self.logger.record("train/ent_coef_loss", np.mean(self._ent_coef_losses))
 
 
-MEMBER_SAC_OPTIONS = ("ent_coef_learning_rate", "actor_update_freq", "vector_critic")
+MEMBER_SAC_OPTIONS = ("ent_coef_learning_rate", "actor_update_freq", "vector_critic", "network_init")
 
 
 def uses_member_sac(kwargs: dict[str, Any]) -> bool:
     """Whether SAC keyword arguments ask for a :class:`MemberSAC` option (set to a non-default value)."""
-    defaults = {"ent_coef_learning_rate": None, "actor_update_freq": 1, "vector_critic": False}
+    defaults = {"ent_coef_learning_rate": None, "actor_update_freq": 1, "vector_critic": False, "network_init": "sb3"}
     return any(key in kwargs and kwargs[key] != defaults[key] for key in MEMBER_SAC_OPTIONS)
 
 
