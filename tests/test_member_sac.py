@@ -116,3 +116,21 @@ def test_member_options_are_refused_for_discrete_actions() -> None:
         make_member(env, actor_update_freq=2)
     with pytest.raises(ValueError, match="actor_update_freq must be >= 1"):
         make_member(make_vec_env(ENV_ID, 1, seed=0), actor_update_freq=0)
+
+
+def test_mo_sac_init_is_orthogonal_with_quiet_first_policies_and_survives_load(tmp_path) -> None:
+    env = make_vec_env(ENV_ID, 1, seed=0)
+    member = make_member(env, network_init="mo_sac", buffer_size=10, policy_kwargs=dict(net_arch=[16, 16]))
+    first = member.actor.latent_pi[0].weight.detach()
+    rows = first @ first.T if first.shape[0] <= first.shape[1] else first.T @ first
+    th.testing.assert_close(rows, th.eye(rows.shape[0]), atol=1e-5, rtol=0)  # orthogonal, gain 1
+    assert th.all(member.actor.latent_pi[0].bias == 0)
+    _, log_std, _ = member.actor.get_action_dist_params(th.zeros((1, *member.observation_space.shape)))
+    th.testing.assert_close(log_std, th.full_like(log_std, -1.5))
+    sb3 = make_member(env, buffer_size=10, policy_kwargs=dict(net_arch=[16, 16]), critic_learning_rate=1e-3)
+    assert not th.all(sb3.actor.latent_pi[0].bias == 0)  # SB3's default init is left alone
+    member.save(tmp_path / "m.zip")
+    loaded = type(member).load(tmp_path / "m.zip")
+    th.testing.assert_close(loaded.actor.latent_pi[0].weight, first)
+    with pytest.raises(ValueError, match="network_init"):
+        make_member(env, network_init="xavier", buffer_size=10)
