@@ -103,6 +103,9 @@ class LemurConfig:
     :param explorer_steps: pre-training steps (0 disables pre-training: the ablation)
     :param buffer_size: shared replay buffer capacity
     :param segment_length: H
+    :param pad_terminations: segments may end in termination, padded with the absorbing state (teachers see falls); False
+        keeps only segments of H real steps inside one episode (the earlier behaviour; with ``reward_model.absorbing:
+        false`` it is exactly the earlier pipeline)
     :param queries_per_session: M, queries per teacher per feedback session
     :param total_queries: query budget per teacher (sessions stop when it is spent)
     :param feedback_interval: MORL steps between feedback sessions (a session starts at the first member-turn boundary
@@ -126,6 +129,7 @@ class LemurConfig:
     explorer_steps: int = 100_000
     buffer_size: int = 1_000_000
     segment_length: int = 50
+    pad_terminations: bool = True
     queries_per_session: int = 300
     total_queries: int = 5_200
     feedback_interval: int = 50_000

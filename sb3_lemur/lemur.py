@@ -89,6 +89,8 @@ class LEMUR:
     """
 
     ALGOS: tuple[str, ...] = VARIANTS
+    # Whether this method's reward models handle segments padded after a termination (FPbRL, MORAL and PbMORL do not).
+    pads_terminations: bool = True
 
     def __init__(
         self,
@@ -174,7 +176,8 @@ class LEMUR:
             extra["pooled_anchor"] = np.mean([t.weights for t in config.teachers], axis=0)
         learner = learner_class(
             panel, self.env.observation_space, self.env.action_space, self.run_dir / "preferences", config.reward_model,
-            config.segment_length, make_query_sampler(config.query_sampler), seed=self.seed, **extra,
+            config.segment_length, make_query_sampler(config.query_sampler, pad_terminations=self._pad_terminations()),
+            seed=self.seed, **extra,
         )  # fmt: skip
         return learner, learner.vector_reward
 
@@ -285,8 +288,12 @@ class LEMUR:
         self.sessions += 1
         self.last_feedback_step = step
 
+    def _pad_terminations(self) -> bool:
+        """Whether query segments may end in termination (padded with the absorbing state)."""
+        return self.config.pad_terminations and self.pads_terminations
+
     def _segments_available(self) -> bool:
-        return len(valid_segment_starts(self.buffer, self.config.segment_length)[0]) > 0
+        return len(valid_segment_starts(self.buffer, self.config.segment_length, self._pad_terminations())[0]) > 0
 
     def _budget_left(self) -> bool:
         return self.learner is not None and any(v < self.config.total_queries for v in self.learner.queries_used().values())

@@ -72,6 +72,7 @@ def add_episodes(
     n_steps: int | None = None,
     scalar_reward: float = 0.0,
     first_episode: int = 0,
+    truncated: bool = True,
 ) -> None:
     """Add transitions whose contents say where they come from.
 
@@ -84,6 +85,8 @@ def add_episodes(
     :param n_steps: number of ``add`` calls (default: the first column's total length)
     :param scalar_reward: the env's scalar reward handed to ``add`` (the buffer must ignore it)
     :param first_episode: episode number of each column's first episode (to continue an earlier fill)
+    :param truncated: episodes end by truncation (a time limit: ``info["TimeLimit.truncated"]``, never padded); False
+        makes every episode end in termination (segments may then be padded with the absorbing state)
     """
     per_env = [list(lengths)] if np.isscalar(lengths[0]) else [list(column) for column in lengths]
     assert len(per_env) == buffer.n_envs
@@ -101,7 +104,10 @@ def add_episodes(
             done = t + 1 == column[(episode - first_episode) % len(column)]
             dones.append(done)
             state[env] = [episode + 1, 0] if done else [episode, t + 1]
-        infos = [{"vector_reward": np.asarray(row, dtype=np.float32)} for row in native]
+        infos = [
+            {"vector_reward": np.asarray(row, dtype=np.float32), "TimeLimit.truncated": bool(done and truncated)}
+            for row, done in zip(native, dones)
+        ]
         buffer.add(
             np.asarray(obs, dtype=np.float32),
             np.asarray(next_obs, dtype=np.float32),

@@ -121,8 +121,9 @@ def test_weight_conditioning_modes() -> None:
     assert vector.depends_on_weight and not vector.cacheable
     w = th.tensor([0.25, 0.75])
     out = vector(obs, act, obs, member_weights=w)
-    # The member's weight over teachers maps to the native objectives as sum_j w_j a_j.
-    assert th.allclose(out[:, 0], anchor_model(obs, act, obs, w))
+    # The member's weight over teachers maps to the native objectives as sum_j w_j a_j; the vector reward is shifted by
+    # the absorbing state's utility under the same conditioning.
+    assert th.allclose(out[:, 0], anchor_model(obs, act, obs, w) - anchor_model.absorbing_utility(w))
 
 
 def test_discrete_actions_are_one_hot() -> None:

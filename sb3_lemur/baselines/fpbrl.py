@@ -56,6 +56,8 @@ class FPbRL(LEMUR):
     :param algo: ``"fpbrl"``; other parameters as :class:`~sb3_lemur.lemur.LEMUR` (``oracle`` must be False)
     """
 
+    pads_terminations = False  # its reward models have no absorbing state: segments are never padded
+
     ALGOS: tuple[str, ...] = ("fpbrl",)
 
     def __init__(
@@ -93,7 +95,7 @@ class FPbRL(LEMUR):
         config = self.config
         learner = WelfareRewardLearner(
             panel, self.env.observation_space, self.env.action_space, self.run_dir / "preferences", config.reward_model,
-            config.segment_length, make_query_sampler(config.query_sampler), seed=self.seed,
+            config.segment_length, make_query_sampler(config.query_sampler, pad_terminations=False), seed=self.seed,
             ggf_weights=config.fpbrl.ggf_weights,
         )  # fmt: skip
         self.return_estimate.reset(len(panel))

@@ -115,6 +115,8 @@ class MORAL(LEMUR):
     AIRL rewards are trained before the MORL stage).
     """
 
+    pads_terminations = False  # its reward models have no absorbing state: segments are never padded
+
     ALGOS: tuple[str, ...] = ("moral",)
 
     def __init__(
@@ -157,7 +159,7 @@ class MORAL(LEMUR):
         )
         self.weight_history: list[tuple[int, list[float]]] = [(0, self.posterior.mean().tolist())]
         self.query_rng = np.random.default_rng(np.random.SeedSequence([seed, 5003]))
-        self.query_sampler = UniformQuerySampler()
+        self.query_sampler = UniformQuerySampler(pad_terminations=False)
         self.artefacts: dict[str, bytes] = {}  # checkpoint/moral/<file> -> its bytes
         self.expert_utility: dict[str, float] = {}
         self.airl_stats: dict[str, dict[str, float]] = {}

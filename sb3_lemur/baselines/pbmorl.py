@@ -142,6 +142,8 @@ class PbMORL(LEMUR):
     :param algo: ``"pbmorl_naive"`` or ``"pbmorl_utilitarian"``; other parameters as :class:`LEMUR`
     """
 
+    pads_terminations = False  # its reward models have no absorbing state: segments are never padded
+
     ALGOS = VARIANTS
 
     def __init__(self, *args: Any, algo: str = "pbmorl_naive", **kwargs: Any):
@@ -153,7 +155,7 @@ class PbMORL(LEMUR):
             raise ValueError("PbMORL's reward model is weight-conditioned: set reward_model.kind: weight_conditioned")
         args = (
             panel, self.env.observation_space, self.env.action_space, self.run_dir / "preferences", config.reward_model,
-            config.segment_length, make_query_sampler(config.query_sampler),
+            config.segment_length, make_query_sampler(config.query_sampler, pad_terminations=False),
         )  # fmt: skip
         learner: PreferenceRewardLearner
         if self.algo == "pbmorl_naive":

@@ -105,6 +105,7 @@ class WelfareRewardModel(StandardizedTransitionInputs):
         :param n_conditionings: unused
         :param rng: unused
         """
+        first, second = first[:3], second[:3]  # no absorbing steps in FPbRL's unpadded segments
         logits = self.welfare(self.segment_returns(*second)) - self.welfare(self.segment_returns(*first))
         return th.sigmoid(logits).unsqueeze(0)
 
@@ -155,6 +156,8 @@ class WelfareTrainer(PreferenceTrainer):
         self, first: tuple[th.Tensor, ...], second: tuple[th.Tensor, ...], anchors: th.Tensor | None
     ) -> tuple[th.Tensor, th.Tensor]:
         model = self.model
+        # Welfare segments are never padded (FPbRL keeps unpadded segments): the absorbing masks are not used.
+        first, second = first[:3], second[:3]
         return model.welfare(model.segment_returns(*first))[None], model.welfare(model.segment_returns(*second))[None]
 
 

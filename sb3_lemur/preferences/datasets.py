@@ -1,11 +1,11 @@
 """Durable, append-only preference datasets: one per teacher, written as the labels arrive.
 
-On-disk format, version 1. One directory per teacher holds two files.
+On-disk format, version 2 (version 1 had no ``absorbing`` fields). One directory per teacher holds two files.
 
 ``meta.json``: a UTF-8 JSON object, written once and atomically (``meta.json.tmp``, fsync, ``os.replace``, fsync of
 the directory)::
 
-    {"format": "sb3-lemur-preferences", "version": 1, "teacher_name": "speed",
+    {"format": "sb3-lemur-preferences", "version": 2, "teacher_name": "speed",
      "obs_dim": 11, "action_dim": 3, "segment_length": 50}
 
 ``labels.bin``: nothing but a sequence of records, one per answered query, in the order answered (no file header).
@@ -22,7 +22,9 @@ fields, in this order:
 - ``observations0``: float32 (H, obs_dim), the states s_t of the first segment sigma^0
 - ``actions0``: float32 (H, action_dim), its actions a_t
 - ``next_observations0``: float32 (H, obs_dim), its next states s_{t+1}
-- ``observations1``, ``actions1``, ``next_observations1``: the same for the second segment sigma^1
+- ``absorbing0``: uint8 (H,), 1 for the steps padded with the absorbing state after a termination (their
+  observations, actions and next observations are zeros), else 0
+- ``observations1``, ``actions1``, ``next_observations1``, ``absorbing1``: the same for the second segment sigma^1
 - ``label``: float32, Eq. 1: 1.0 = sigma^1 preferred, 0.0 = sigma^0 preferred, 0.5 = equally preferable (skipped
   queries are not stored)
 - ``step``: int64, the environment step at which the query was answered
@@ -57,7 +59,7 @@ from sb3_lemur.atomic_io import fsync_directory, write_atomically
 from sb3_lemur.preferences.segments import SegmentBatch
 
 FORMAT_NAME = "sb3-lemur-preferences"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 META_FILE = "meta.json"
 LABELS_FILE = "labels.bin"
 RECORD_MAGIC = b"LPR1"
@@ -93,9 +95,10 @@ def record_dtype(obs_dim: int, action_dim: int, segment_length: int) -> np.dtype
     :param segment_length: H
     """
     dims = {"observations": obs_dim, "actions": action_dim, "next_observations": obs_dim}
-    fields: list[tuple[str, str] | tuple[str, str, tuple[int, int]]] = [
-        (field + side, "<f4", (segment_length, dims[field])) for side in "01" for field in SEGMENT_FIELDS
-    ]
+    fields: list[tuple[str, str] | tuple[str, str, tuple[int, ...]]] = []
+    for side in "01":
+        fields += [(field + side, "<f4", (segment_length, dims[field])) for field in SEGMENT_FIELDS]
+        fields.append(("absorbing" + side, "u1", (segment_length,)))
     fields += [("label", "<f4"), ("step", "<i8"), ("query_id", "<i8")]
     return np.dtype(fields)
 
@@ -147,6 +150,7 @@ class PreferenceDataset:
         self._file_length = 0  # bytes of labels.bin that hold valid records
         self._next_query_id = 0
         self._segments: dict[str, np.ndarray] = {}  # name + "0" / "1" -> (capacity, H, dim) float32
+        self._absorbing: dict[str, np.ndarray] = {}  # "0" / "1" -> (capacity, H) bool
         self._labels = np.empty(0, dtype=np.float32)  # (capacity,)
         self._steps = np.empty(0, dtype=np.int64)  # (capacity,)
         self._query_ids = np.empty(0, dtype=np.int64)  # (capacity,)
@@ -308,6 +312,10 @@ class PreferenceDataset:
                 if field + side in self._segments:
                     grown[: self._size] = self._segments[field + side][: self._size]
                 self._segments[field + side] = grown
+            mask = np.zeros((capacity, self.segment_length), dtype=bool)
+            if side in self._absorbing:
+                mask[: self._size] = self._absorbing[side][: self._size]
+            self._absorbing[side] = mask
         for attribute, dtype in (("_labels", np.float32), ("_steps", np.int64), ("_query_ids", np.int64)):
             grown = np.empty(capacity, dtype=dtype)
             grown[: self._size] = getattr(self, attribute)[: self._size]
@@ -341,6 +349,8 @@ class PreferenceDataset:
         self._reserve(len(records))
         for name, storage in self._segments.items():
             storage[: len(records)] = records[name]
+        for side, mask in self._absorbing.items():
+            mask[: len(records)] = records["absorbing" + side] != 0
         self._labels[: len(records)] = records["label"]
         self._steps[: len(records)] = records["step"]
         self._query_ids[: len(records)] = records["query_id"]
@@ -367,6 +377,14 @@ class PreferenceDataset:
             arrays[field] = array
         return arrays
 
+    def _absorbing_mask(self, batch: SegmentBatch, n_pairs: int) -> np.ndarray:
+        if batch.absorbing is None:
+            return np.zeros((n_pairs, self.segment_length), dtype=bool)
+        mask = np.asarray(batch.absorbing, dtype=bool)
+        if mask.shape != (n_pairs, self.segment_length):
+            raise ValueError(f"absorbing mask has shape {mask.shape}, expected {(n_pairs, self.segment_length)} (B, H)")
+        return mask
+
     def append(
         self,
         first: SegmentBatch,
@@ -377,7 +395,7 @@ class PreferenceDataset:
     ) -> int:
         """Store a teacher's answers durably (on disk, fsynced) and in memory; skipped (nan) answers are not stored.
 
-        Only observations, actions and next observations are written; ``native_rewards`` never are.
+        Only observations, actions, next observations and the absorbing masks are written; ``native_rewards`` never are.
 
         :param first: the B first segments
         :param second: the B second segments
@@ -408,6 +426,7 @@ class PreferenceDataset:
             "0": self._segment_arrays(first, "first", n_pairs),
             "1": self._segment_arrays(second, "second", n_pairs),
         }
+        masks = {"0": self._absorbing_mask(first, n_pairs), "1": self._absorbing_mask(second, n_pairs)}
         kept = np.flatnonzero(answered)
         next_query_id = max(self._next_query_id, int(ids.max()) + 1) if n_pairs else self._next_query_id
         if len(kept) == 0:
@@ -418,6 +437,7 @@ class PreferenceDataset:
         for side in "01":
             for field in SEGMENT_FIELDS:
                 records[field + side] = segments[side][field][kept]
+            records["absorbing" + side] = masks[side][kept]
         records["label"] = label_array[kept]
         records["step"] = step
         records["query_id"] = ids[kept]
@@ -428,6 +448,7 @@ class PreferenceDataset:
         for side in "01":
             for field in SEGMENT_FIELDS:
                 self._segments[field + side][start:stop] = segments[side][field][kept]
+            self._absorbing[side][start:stop] = masks[side][kept]
         self._labels[start:stop] = label_array[kept]
         self._steps[start:stop] = step
         self._query_ids[start:stop] = ids[kept]
@@ -493,6 +514,16 @@ class PreferenceDataset:
     def next_observations1(self) -> np.ndarray:
         """(N, H, obs_dim) float32 next states of the second segments."""
         return self._view(self._segments["next_observations1"])
+
+    @property
+    def absorbing0(self) -> np.ndarray:
+        """(N, H) bool, True for the first segments' steps padded with the absorbing state after a termination."""
+        return self._view(self._absorbing["0"])
+
+    @property
+    def absorbing1(self) -> np.ndarray:
+        """(N, H) bool, the same for the second segments."""
+        return self._view(self._absorbing["1"])
 
     @property
     def labels(self) -> np.ndarray:

@@ -25,7 +25,14 @@ class QuerySampler(Protocol):
 
 
 class UniformQuerySampler:
-    """Pairs drawn uniformly over all valid segments of the buffer (the paper's default)."""
+    """Pairs drawn uniformly over all valid segments of the buffer (the paper's default).
+
+    :param pad_terminations: segments may end in termination, padded with the absorbing state (see
+        :mod:`sb3_lemur.preferences.segments`); False keeps only segments of H real steps (the earlier behaviour)
+    """
+
+    def __init__(self, pad_terminations: bool = True):
+        self.pad_terminations = bool(pad_terminations)
 
     def sample_pairs(
         self,
@@ -41,14 +48,14 @@ class UniformQuerySampler:
         :param rng: the run's generator
         :param model: unused
         """
-        both = sample_segments(store, 2 * n_pairs, segment_length, rng)
+        both = sample_segments(store, 2 * n_pairs, segment_length, rng, self.pad_terminations)
         return both[np.arange(n_pairs)], both[np.arange(n_pairs, 2 * n_pairs)]
 
 
-def _model_inputs(batch: SegmentBatch, device: th.device) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-    return tuple(
-        th.as_tensor(a, dtype=th.float32, device=device) for a in (batch.observations, batch.actions, batch.next_observations)
-    )  # type: ignore[return-value]
+def _model_inputs(batch: SegmentBatch, device: th.device) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+    arrays = (batch.observations, batch.actions, batch.next_observations)
+    tensors = tuple(th.as_tensor(a, dtype=th.float32, device=device) for a in arrays)
+    return (*tensors, th.as_tensor(batch.absorbing_mask, device=device))  # type: ignore[return-value]
 
 
 def binary_entropy(p: th.Tensor) -> th.Tensor:
@@ -68,15 +75,18 @@ class EntropyQuerySampler:
     :param pool_multiplier: candidate pool size as a multiple of the number of queries (10 in the paper)
     :param n_conditionings: Dirichlet draws for the weight-conditioned model
     :param chunk_size: candidate pairs scored per forward pass (bounds memory)
+    :param pad_terminations: as for :class:`UniformQuerySampler`
     """
 
-    def __init__(self, pool_multiplier: int = 10, n_conditionings: int = 8, chunk_size: int = 1024):
+    def __init__(
+        self, pool_multiplier: int = 10, n_conditionings: int = 8, chunk_size: int = 1024, pad_terminations: bool = True
+    ):
         if pool_multiplier < 1:
             raise ValueError(f"pool_multiplier must be >= 1, got {pool_multiplier}")
         self.pool_multiplier = pool_multiplier
         self.n_conditionings = n_conditionings
         self.chunk_size = chunk_size
-        self._uniform = UniformQuerySampler()
+        self._uniform = UniformQuerySampler(pad_terminations)
 
     def scores(
         self, model: TeacherRewardModel, first: SegmentBatch, second: SegmentBatch, rng: np.random.Generator

@@ -1,4 +1,13 @@
-"""Trajectory segments: fixed-length pieces of one stored episode, the unit that teachers compare."""
+"""Trajectory segments: fixed-length pieces of one stored episode, the unit that teachers compare.
+
+An episode that ends in **termination** (the env's ``terminated``: a fall, a crash) may end a segment early: the
+segment's remaining steps are padded with the *absorbing state* (Kostrikov et al., 2019, "Discriminator-Actor-Critic"),
+marked per step in :attr:`SegmentBatch.absorbing`, so that teachers compare "fell after k steps" with "kept going".
+Padded steps hold zeros in ``observations``, ``actions``, ``next_observations`` and ``native_rewards`` (the native
+reward of the absorbing state is zero: nothing happens after the episode ended). Truncation (a time limit, a member
+switch that closes an episode) is not termination: it is never padded, and no segment ever crosses into the next
+episode.
+"""
 
 from __future__ import annotations
 
@@ -16,6 +25,8 @@ class EpisodeStore(Protocol):
     actions: np.ndarray  # (buffer_size, n_envs, action_dim)
     native_rewards: np.ndarray  # (buffer_size, n_envs, reward_dim)
     episode_ids: np.ndarray  # (buffer_size, n_envs)
+    dones: np.ndarray  # (buffer_size, n_envs) 1 where the episode ended (terminated or truncated), as SB3 stores it
+    timeouts: np.ndarray  # (buffer_size, n_envs) 1 where it ended by truncation (SB3's handle_timeout_termination)
     buffer_size: int
     n_envs: int
     pos: int
@@ -36,6 +47,8 @@ class SegmentBatch:
     :param episode_ids: (B,) the episode each segment was cut from
     :param starts: (B,) chronological index of each segment's first transition in its buffer column
     :param env_indices: (B,) the buffer column (vectorised env) of each segment
+    :param absorbing: (B, H) bool, True for the padded steps after a termination (the absorbing state; their arrays
+        hold zeros), or None when no step is padded. A labelling UI shows these steps as "episode over".
     """
 
     observations: np.ndarray
@@ -45,6 +58,7 @@ class SegmentBatch:
     episode_ids: np.ndarray | None = None
     starts: np.ndarray | None = None
     env_indices: np.ndarray | None = None
+    absorbing: np.ndarray | None = None
 
     def __len__(self) -> int:
         return self.observations.shape[0]
@@ -66,7 +80,15 @@ class SegmentBatch:
             take(self.episode_ids),
             take(self.starts),
             take(self.env_indices),
+            take(self.absorbing),
         )
+
+    @property
+    def absorbing_mask(self) -> np.ndarray:
+        """(B, H) bool mask of the padded (absorbing) steps, all False when none is padded."""
+        if self.absorbing is None:
+            return np.zeros(self.observations.shape[:2], dtype=bool)
+        return np.asarray(self.absorbing, dtype=bool)
 
 
 def chronological_positions(store: EpisodeStore) -> np.ndarray:
@@ -76,27 +98,54 @@ def chronological_positions(store: EpisodeStore) -> np.ndarray:
     return np.arange(store.pos)
 
 
-def valid_segment_starts(store: EpisodeStore, segment_length: int) -> tuple[np.ndarray, np.ndarray]:
-    """All (chronological start, env column) pairs whose H transitions lie inside one stored episode.
+def episode_ends(store: EpisodeStore) -> tuple[np.ndarray, np.ndarray]:
+    """For every stored transition, where its (stored part of the) episode ends and whether it ended in termination.
 
-    A segment never crosses an episode boundary: episodes (or the stored part of an episode, after the circular buffer
-    overwrote its beginning) shorter than H yield no segment at all.
+    :param store: the replay buffer
+    :return: ``(ends, terminated)``, (n_stored, n_envs): the chronological index of the episode's last stored transition,
+        and True where that transition is a termination (done and not a timeout). The episode still running at the end of
+        the buffer is not terminated.
+    """
+    positions = chronological_positions(store)
+    n_stored = len(positions)
+    episode_ids = store.episode_ids[positions]
+    last = np.ones((n_stored, store.n_envs), dtype=bool)
+    last[:-1] = episode_ids[1:] != episode_ids[:-1]
+    index = np.where(last, np.arange(n_stored)[:, None], n_stored)
+    ends = np.minimum.accumulate(index[::-1], axis=0)[::-1]
+    timeouts = getattr(store, "timeouts", None)
+    done = np.asarray(store.dones[positions], dtype=bool)
+    if timeouts is not None:
+        done &= ~np.asarray(timeouts[positions], dtype=bool)
+    terminated = np.take_along_axis(done, ends, axis=0) if n_stored else done
+    return ends.astype(np.int64), terminated
+
+
+def valid_segment_starts(
+    store: EpisodeStore, segment_length: int, pad_terminations: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """All (chronological start, env column) pairs that begin a valid segment of H steps.
+
+    A segment never crosses an episode boundary. Its H transitions lie inside one stored episode, or, with
+    ``pad_terminations``, it starts inside an episode that ended in termination and runs past the terminal step (the
+    rest is padded with the absorbing state by :func:`gather_segments`), so an episode shorter than H that terminated
+    yields segments too. Episodes (or the stored part of an episode) shorter than H that were truncated or are still
+    running yield none.
 
     :param store: the replay buffer
     :param segment_length: H
+    :param pad_terminations: allow segments that end in termination (padded); False keeps only full segments
     :return: ``(starts, env_indices)``, two int arrays of equal length
     """
     if segment_length < 1:
         raise ValueError(f"segment_length must be >= 1, got {segment_length}")
-    positions = chronological_positions(store)
-    n_stored = len(positions)
-    if n_stored < segment_length:
+    n_stored = len(chronological_positions(store))
+    if n_stored == 0:
         return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
-    episode_ids = store.episode_ids[positions]  # (n_stored, n_envs), non-decreasing along axis 0 per column
-    first = episode_ids[: n_stored - segment_length + 1]
-    last = episode_ids[segment_length - 1 :]
-    # Episode ids only grow along a column, so equal end points imply one episode throughout.
-    starts, env_indices = np.nonzero(first == last)
+    ends, terminated = episode_ends(store)
+    full = np.arange(n_stored)[:, None] + segment_length - 1 <= ends
+    valid = full | terminated if pad_terminations else full
+    starts, env_indices = np.nonzero(valid)
     return starts.astype(np.int64), env_indices.astype(np.int64)
 
 
@@ -113,41 +162,59 @@ def longest_stored_episode(store: EpisodeStore) -> int:
 
 
 def gather_segments(store: EpisodeStore, starts: np.ndarray, env_indices: np.ndarray, segment_length: int) -> SegmentBatch:
-    """Cut the segments that begin at the given chronological starts.
+    """Cut the segments that begin at the given chronological starts; steps past a termination are absorbing (zeros).
 
     :param store: the replay buffer
     :param starts: (B,) chronological indices from :func:`valid_segment_starts`
     :param env_indices: (B,) buffer columns
     :param segment_length: H
+    :raises ValueError: when a segment would run past an episode that did not terminate
     """
     positions = chronological_positions(store)
-    steps = positions[starts[:, None] + np.arange(segment_length)[None, :]]  # (B, H) buffer positions
+    ends, terminated = episode_ends(store)
+    offsets = starts[:, None] + np.arange(segment_length)[None, :]  # (B, H) chronological indices
+    episode_end = ends[starts, env_indices][:, None]
+    absorbing = offsets > episode_end
+    padded = absorbing.any(axis=1)
+    if np.any(padded & ~terminated[starts, env_indices]):
+        raise ValueError("a segment would cross an episode boundary that is not a termination: use valid_segment_starts")
+    steps = positions[np.minimum(offsets, episode_end)]  # (B, H) buffer positions, clamped inside the episode
     columns = env_indices[:, None]
+    keep = (~absorbing)[..., None]
+
+    def cut(array: np.ndarray) -> np.ndarray:
+        return np.where(keep, array[steps, columns], 0).astype(np.float32)
+
     return SegmentBatch(
-        observations=store.observations[steps, columns].astype(np.float32),
-        actions=store.actions[steps, columns].astype(np.float32),
-        next_observations=store.next_observations[steps, columns].astype(np.float32),
-        native_rewards=store.native_rewards[steps, columns].astype(np.float32),
+        observations=cut(store.observations),
+        actions=cut(store.actions),
+        next_observations=cut(store.next_observations),
+        native_rewards=cut(store.native_rewards),
         episode_ids=store.episode_ids[steps[:, 0], env_indices],
         starts=starts,
         env_indices=env_indices,
+        absorbing=absorbing,
     )
 
 
-def sample_segments(store: EpisodeStore, n_segments: int, segment_length: int, rng: np.random.Generator) -> SegmentBatch:
+def sample_segments(
+    store: EpisodeStore, n_segments: int, segment_length: int, rng: np.random.Generator, pad_terminations: bool = True
+) -> SegmentBatch:
     """Draw ``n_segments`` segments uniformly over all valid starts of the buffer.
 
     :param store: the replay buffer
     :param n_segments: B
     :param segment_length: H
     :param rng: the run's numpy generator
-    :raises ValueError: when no stored episode holds H transitions
+    :param pad_terminations: allow segments that end in termination, padded with the absorbing state
+    :raises ValueError: when no valid segment exists (no stored episode holds H transitions or terminated)
     """
-    starts, env_indices = valid_segment_starts(store, segment_length)
+    starts, env_indices = valid_segment_starts(store, segment_length, pad_terminations)
     if len(starts) == 0:
         raise ValueError(
             f"segment_length={segment_length} is longer than every stored episode (longest: "
-            f"{longest_stored_episode(store)} transitions); lower segment_length or collect longer episodes first"
+            f"{longest_stored_episode(store)} transitions) and none ended in termination; lower segment_length or "
+            "collect longer episodes first"
         )
     choice = rng.integers(0, len(starts), size=n_segments)
     return gather_segments(store, starts[choice], env_indices[choice], segment_length)

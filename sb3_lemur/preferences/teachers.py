@@ -143,6 +143,11 @@ class ScriptedTeacher:
        ``label ~ Bernoulli(sigmoid(beta * (D1 - D0)))``;
     4. then a mistake: with probability ``eps`` a 0 or 1 label is flipped (equal and skipped answers are never flipped).
 
+    Segments that end in termination are padded with the absorbing state (``segments.absorbing``); the teacher scores
+    each padded step with zero native reward, so ``u_t = 0`` there. Zero is what the episode earns after it ended, and
+    it is the value SB3's bootstrap-free target gives a terminal state, so "fell after k steps" is worth the k steps'
+    utilities and nothing more: on an env with a healthy bonus (Hopper) falling early loses the bonus of the padded steps.
+
     Non-stationary teachers: ``weights`` may be a :class:`WeightSchedule`; a query asked at step ``t`` is answered with
     ``weights.weights_at(t)``. The ``anchor`` that the learner is told defaults to the initial weights and does not
     follow later changes: the learner is not informed when a teacher changes its mind.
@@ -257,7 +262,11 @@ class ScriptedTeacher:
                 f"teacher {self.name!r} has weights of length {len(weight)}, expected {native.shape[-1]} "
                 f"(got native_rewards of shape {native.shape}, (B, H, d)): give the teacher one weight per native objective"
             )
-        return native @ weight
+        utilities = native @ weight
+        if segments.absorbing is not None:
+            # The absorbing state after a termination is worth zero native reward (see the class docstring).
+            utilities = np.where(segments.absorbing_mask, 0.0, utilities)
+        return utilities
 
     def label(self, first: SegmentBatch, second: SegmentBatch, step: int) -> np.ndarray:
         """Answer B queries (see the class docstring for the rules).

@@ -29,6 +29,10 @@ class RewardModelConfig:
     :param weight_decay: Adam weight decay
     :param epochs_first: epochs of the first fit
     :param epochs_update: epochs of each online update
+    :param absorbing: learn a reward for the absorbing state that pads segments after a termination (a learned
+        embedding in place of the step's inputs) and shift the vector reward the policies optimise so that the absorbing
+        state is worth zero; False is the earlier behaviour (no absorbing reward, no shift; padded steps, if any, count
+        zero in the Bradley-Terry returns)
     """
 
     kind: str = "weight_conditioned"
@@ -43,6 +47,7 @@ class RewardModelConfig:
     weight_decay: float = 0.0
     epochs_first: int = 100
     epochs_update: int = 30
+    absorbing: bool = True
 
     def __post_init__(self) -> None:
         if self.kind not in MODEL_KINDS:

@@ -133,6 +133,13 @@ class TeacherRewardModel(StandardizedTransitionInputs):
     Inputs are standardised with statistics (``obs_mean`` ...) that are buffers of the module, so they are saved with it.
     Discrete actions are one-hot encoded.
 
+    Absorbing state (``config.absorbing``): steps padded after a termination (``absorbing`` masks) take a learned
+    embedding ``absorbing_embedding`` in place of their standardised (s, a, s') features, so the model predicts a reward
+    for the absorbing state as for any step (weight-conditioned like them). A learned embedding rather than a flag
+    input: the flag would add an input that is 0 on every real step and leave the padded zeros in the inputs (after
+    standardisation, an arbitrary point among real states), while the embedding leaves real steps' inputs unchanged.
+    :meth:`absorbing_utility` is the value the vector reward subtracts, so that the absorbing state is worth zero.
+
     :param obs_dim: observation features
     :param action_dim: continuous action dimension, or 1 for a discrete action
     :param anchor: the teacher's anchor on the d-simplex of native objectives
@@ -158,6 +165,8 @@ class TeacherRewardModel(StandardizedTransitionInputs):
         self.native_dim = len(anchor_array)
         self.register_buffer("anchor", th.as_tensor(anchor_array))
         features = self.input_dim
+        if self.config.absorbing:
+            self.absorbing_embedding = nn.Parameter(th.zeros(features))
         if self.config.kind == "weight_conditioned":
             self.members = nn.ModuleList([build_mlp(features + self.native_dim, self.config.hidden_sizes, self.native_dim)])
         else:
@@ -198,6 +207,7 @@ class TeacherRewardModel(StandardizedTransitionInputs):
         next_observations: th.Tensor | None = None,
         conditioning: th.Tensor | None = None,
         projection: th.Tensor | None = None,
+        absorbing: th.Tensor | None = None,
     ) -> th.Tensor:
         """Per-member utilities, shape (K, ...) with K = 1 for the weight-conditioned model.
 
@@ -207,13 +217,38 @@ class TeacherRewardModel(StandardizedTransitionInputs):
         :param conditioning: native-objective weights broadcastable to (..., d); defaults to the anchor
         :param projection: the weights that turn the predicted objectives into a utility, broadcastable to (..., d);
             defaults to the anchor (a model shared by several teachers projects each label on its own teacher's weight)
+        :param absorbing: (...) bool, True for steps padded with the absorbing state after a termination; without
+            ``config.absorbing`` those steps are worth exactly zero
         """
         x = self.features(observations, actions, next_observations)
+        if absorbing is not None and self.config.absorbing:
+            x = th.where(absorbing.to(th.bool)[..., None], self.absorbing_embedding.to(x.dtype), x)
+        utilities = self._utilities(x, conditioning, projection)
+        if absorbing is not None and not self.config.absorbing:
+            utilities = utilities.masked_fill(absorbing.to(th.bool), 0.0)
+        return utilities
+
+    def _utilities(self, x: th.Tensor, conditioning: th.Tensor | None, projection: th.Tensor | None) -> th.Tensor:
         if not self.is_weight_conditioned:
             return th.stack([member(x).squeeze(-1) for member in self.members])
         if projection is None:
             return (self._objectives(x, conditioning) @ self.anchor).unsqueeze(0)
         return (self._objectives(x, conditioning) * projection.to(x.dtype)).sum(-1).unsqueeze(0)
+
+    def absorbing_utility(self, conditioning: th.Tensor | None = None) -> th.Tensor:
+        """The learned utility of the absorbing state: shape (...) for a conditioning of shape (..., d), () for None.
+
+        Zero without ``config.absorbing`` (no absorbing reward is learned and none is subtracted).
+
+        :param conditioning: native-objective weights, (..., d); defaults to the anchor
+        """
+        if not self.config.absorbing:
+            shape = () if conditioning is None else conditioning.shape[:-1]
+            return th.zeros(shape, device=self.device)
+        x = self.absorbing_embedding
+        if conditioning is not None:
+            x = th.broadcast_to(x, (*conditioning.shape[:-1], x.shape[-1]))
+        return self._utilities(x, conditioning, None).mean(0)
 
     def _objectives(self, x: th.Tensor, conditioning: th.Tensor | None) -> th.Tensor:
         w = self.anchor if conditioning is None else conditioning
@@ -226,9 +261,10 @@ class TeacherRewardModel(StandardizedTransitionInputs):
         actions: th.Tensor,
         next_observations: th.Tensor | None = None,
         conditioning: th.Tensor | None = None,
+        absorbing: th.Tensor | None = None,
     ) -> th.Tensor:
-        """The teacher's learned utility, shape (...)."""
-        return self.member_utilities(observations, actions, next_observations, conditioning).mean(0)
+        """The teacher's learned utility, shape (...) (not shifted: see :meth:`absorbing_utility`)."""
+        return self.member_utilities(observations, actions, next_observations, conditioning, absorbing=absorbing).mean(0)
 
     def native_objectives(
         self, observations: th.Tensor, actions: th.Tensor, next_observations: th.Tensor | None = None
@@ -258,23 +294,25 @@ class TeacherRewardModel(StandardizedTransitionInputs):
         next_observations: th.Tensor | None = None,
         conditioning: th.Tensor | None = None,
         projection: th.Tensor | None = None,
+        absorbing: th.Tensor | None = None,
     ) -> th.Tensor:
         """Summed per-member utilities of segments: (K, B) from (B, H, ...) inputs.
 
         :param conditioning: (B, d) per-segment weights (broadcast over H) or None for the anchor
         :param projection: (B, d) per-segment utility weights or None for the anchor
+        :param absorbing: (B, H) bool mask of the padded (absorbing) steps, or None
         """
         if conditioning is not None:
             conditioning = conditioning[:, None, :]
         if projection is not None:
             projection = projection[:, None, :]
-        return self.member_utilities(observations, actions, next_observations, conditioning, projection).sum(-1)
+        return self.member_utilities(observations, actions, next_observations, conditioning, projection, absorbing).sum(-1)
 
     @th.no_grad()
     def preference_probabilities(
         self,
-        first: tuple[th.Tensor, th.Tensor, th.Tensor],
-        second: tuple[th.Tensor, th.Tensor, th.Tensor],
+        first: tuple[th.Tensor, ...],
+        second: tuple[th.Tensor, ...],
         n_conditionings: int,
         rng: np.random.Generator,
     ) -> th.Tensor:
@@ -284,16 +322,21 @@ class TeacherRewardModel(StandardizedTransitionInputs):
         Dirichlet(kappa * anchor) (one shared draw per row, so the spread measures how much the preference depends on
         the weight neighbourhood the model was trained on).
 
-        :param first: (obs, actions, next_obs) of the first segments, (B, H, ...)
+        :param first: (obs, actions, next_obs[, absorbing]) of the first segments, (B, H, ...)
         :param second: the same for the second segments
         :param n_conditionings: K for the weight-conditioned model
         :param rng: the run's generator
         """
+
+        def returns(segments: tuple[th.Tensor, ...], cond: th.Tensor | None) -> th.Tensor:
+            mask = segments[3] if len(segments) > 3 else None
+            return self.segment_returns(*segments[:3], cond, absorbing=mask)
+
         if not self.is_weight_conditioned:
-            return th.sigmoid(self.segment_returns(*second) - self.segment_returns(*first))
+            return th.sigmoid(returns(second, None) - returns(first, None))
         batch = first[0].shape[0]
         rows = []
         for w in self.sample_conditionings(n_conditionings, rng):
             cond = w.expand(batch, -1)
-            rows.append(th.sigmoid(self.segment_returns(*second, cond)[0] - self.segment_returns(*first, cond)[0]))
+            rows.append(th.sigmoid(returns(second, cond)[0] - returns(first, cond)[0]))
         return th.stack(rows)

@@ -23,6 +23,8 @@ class PreferenceData:
     :param actions1: (N, H, action_dim)
     :param next_observations1: (N, H, obs_dim)
     :param labels: (N,) in {0, 0.5, 1}; 1 means the second segment is preferred
+    :param absorbing0: (N, H) bool, the first segments' steps padded with the absorbing state (None: no padding)
+    :param absorbing1: (N, H) bool, the same for the second segments
     """
 
     observations0: np.ndarray
@@ -32,6 +34,8 @@ class PreferenceData:
     actions1: np.ndarray
     next_observations1: np.ndarray
     labels: np.ndarray
+    absorbing0: np.ndarray | None = None
+    absorbing1: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -39,7 +43,14 @@ class PreferenceData:
     @classmethod
     def from_dataset(cls, dataset: object) -> PreferenceData:
         """Take the arrays of a ``PreferenceDataset`` (or anything with the same attributes)."""
-        return cls(*(getattr(dataset, name) for name in cls.__dataclass_fields__))
+        return cls(*(getattr(dataset, name, None) for name in cls.__dataclass_fields__))
+
+    def absorbing_masks(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, H) bool masks of both sides' absorbing steps (all False where none were given)."""
+        empty = np.zeros(self.observations0.shape[:2], dtype=bool)
+        first = empty if self.absorbing0 is None else np.asarray(self.absorbing0, dtype=bool)
+        second = empty if self.absorbing1 is None else np.asarray(self.absorbing1, dtype=bool)
+        return first, second
 
 
 @dataclass
@@ -90,19 +101,25 @@ class PreferenceTrainer:
         """(K, B) scores of a minibatch's first and second segments, whose difference is the Bradley-Terry logit: the
         summed utilities, under one Dirichlet conditioning per pair for the weight-conditioned model.
 
-        :param first: (obs, actions, next_obs) of the first segments, (B, H, ...)
+        :param first: (obs, actions, next_obs, absorbing) of the first segments, (B, H, ...)
         :param second: the same for the second segments
         :param anchors: (B, d) the labels' teachers' weights, or None for the model's anchor
         """
         model = self.model
         cond = model.sample_conditionings(len(first[0]), self.rng, anchors) if model.is_weight_conditioned else None
-        return model.segment_returns(*first, cond, anchors), model.segment_returns(*second, cond, anchors)
+        return (
+            model.segment_returns(*first[:3], cond, anchors, absorbing=first[3]),
+            model.segment_returns(*second[:3], cond, anchors, absorbing=second[3]),
+        )
 
     def _tensors(self, data: PreferenceData) -> list[th.Tensor]:
         device = self.model.device
+        absorbing0, absorbing1 = data.absorbing_masks()
         arrays = [data.observations0, data.actions0, data.next_observations0]
         arrays += [data.observations1, data.actions1, data.next_observations1, data.labels]
-        return [th.as_tensor(np.array(a, dtype=np.float32), device=device) for a in arrays]
+        tensors = [th.as_tensor(np.array(a, dtype=np.float32), device=device) for a in arrays]
+        masks = [th.as_tensor(np.array(m, dtype=bool), device=device) for m in (absorbing0, absorbing1)]
+        return tensors + masks
 
     def fit(self, data: PreferenceData, epochs: int, anchors: np.ndarray | None = None) -> FitResult:
         """Train for ``epochs`` passes over all labelled pairs, minibatches of ``config.batch_size``.
@@ -118,10 +135,10 @@ class PreferenceTrainer:
         if n == 0:
             raise ValueError(f"teacher {self.model.teacher_name!r} has no labelled pairs yet: collect feedback before fitting")
         model = self.model
-        model.fit_normalizer(
-            np.concatenate([data.observations0, data.observations1]), np.concatenate([data.actions0, data.actions1])
-        )
-        obs0, act0, next0, obs1, act1, next1, labels = self._tensors(data)
+        real = ~np.concatenate(data.absorbing_masks())  # the absorbing steps' zeros are not states: keep them out
+        observations = np.concatenate([data.observations0, data.observations1])[real]
+        model.fit_normalizer(observations, np.concatenate([data.actions0, data.actions1])[real])
+        obs0, act0, next0, obs1, act1, next1, labels, abs0, abs1 = self._tensors(data)
         label_anchors = None
         if anchors is not None:
             if not model.is_weight_conditioned or len(anchors) != n:
@@ -136,7 +153,9 @@ class PreferenceTrainer:
             for begin in range(0, n, batch_size):
                 idx = order[begin : begin + batch_size]
                 rows = None if label_anchors is None else label_anchors[idx]
-                r0, r1 = self._pair_scores((obs0[idx], act0[idx], next0[idx]), (obs1[idx], act1[idx], next1[idx]), rows)
+                r0, r1 = self._pair_scores(
+                    (obs0[idx], act0[idx], next0[idx], abs0[idx]), (obs1[idx], act1[idx], next1[idx], abs1[idx]), rows
+                )
                 loss = bradley_terry_loss(r0, r1, labels[idx])
                 self.optimizer.zero_grad()
                 loss.backward()

@@ -25,6 +25,12 @@ class VectorRewardModel(TransitionReward):
     if any teacher's model is conditioned on the member's weight, the buffer passes the weight and does not cache.
     Call :meth:`bump_version` (done by the trainers' callers) after every update.
 
+    Shift: component j is ``r_hat_j(s, a, s') - r_hat_j(absorbing)``, so the absorbing state after a termination is worth
+    zero, as SB3's bootstrap-free target at a terminal transition assumes; a step that keeps the episode alive is worth
+    what the teacher's preferences say it is worth relative to ending it. The shift is evaluated with the current
+    weights in every call, so cached values (keyed by :attr:`version`, bumped after every update) always carry the
+    shift of the model version that produced them. A model built with ``absorbing=False`` is not shifted.
+
     :param models: the teachers' reward models, in teacher order
     """
 
@@ -92,7 +98,8 @@ class VectorRewardModel(TransitionReward):
         with th.no_grad():
             for model in self.models:
                 cond = native_weight if model.config.conditioning == "member_weight" else None
-                columns.append(model(obs, act, nxt, cond))
+                shift = model.absorbing_utility(cond)
+                columns.append(model(obs, act, nxt, cond) - shift)
         return th.stack(columns, dim=-1).to(observations.device)
 
     # ------------------------------------------------------------------ persistence
@@ -170,11 +177,13 @@ def load_teacher_model(
                 f"reward model of teacher {name!r} in {path} was trained on {label} size {saved}, "
                 f"but the env has {expected}: load it with the env it was trained on"
             )
+    # Files written before the absorbing state existed hold a model without one.
+    config = {"absorbing": False, **payload["config"]}
     model = TeacherRewardModel(
         payload["obs_dim"],
         payload["action_dim"],
         np.asarray(payload["anchor"]),
-        RewardModelConfig.from_dict(payload["config"]),
+        RewardModelConfig.from_dict(config),
         n_actions=payload["n_actions"],
         teacher_name=name,
     )
