@@ -1,0 +1,155 @@
+"""Learned rewards on an env that ends early: does the per-step learned utility have the sign of the truth?
+
+Scripted teachers label segments of MO-Hopper data that contains falls, per-teacher models are fitted, and the learned
+vector reward (what the policies optimise) is scored on held-out transitions of the same kind: the fraction of states
+where its sign agrees with the teacher's true utility (positive almost everywhere on Hopper: the healthy bonus), and
+the per-state Spearman correlation.
+
+    python bench/termination.py [--queries 300] [--variants absorbing,today]
+
+Variants: ``absorbing`` (the defaults: segments padded after a termination, a learned absorbing reward, the vector
+reward shifted so that the absorbing state is worth zero), ``today`` (``pad_terminations=False``,
+``reward_model.absorbing=False``: the earlier behaviour), ``pad_only`` (padded segments, padded steps fixed at zero
+learned reward, no learned absorbing reward). Data: a pre-training-like mix, each episode played with Gaussian actions
+of a scale drawn from {0, 0.1, 0.3, 1} (episodes of about 15 to 200 steps, every one ending in a fall).
+Prints one JSON object on its last line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+
+import numpy as np
+import torch as th
+
+from sb3_lemur.buffers import RelabelingReplayBuffer
+from sb3_lemur.env_util import make_vec_env
+from sb3_lemur.metrics import per_state_correlations
+from sb3_lemur.preferences import ScriptedTeacher, TeacherPanel
+from sb3_lemur.preferences.query_sampling import UniformQuerySampler
+from sb3_lemur.reward_learner import PreferenceRewardLearner
+from sb3_lemur.reward_models.config import RewardModelConfig
+
+TEACHERS = {"mo-hopper-v5": {"A": [0.8, 0.1, 0.1], "B": [0.3, 0.5, 0.2]}}  # zoo_configs/lemur.yml
+ACTION_SCALES = (0.0, 0.1, 0.3, 1.0)
+VARIANTS = {
+    "absorbing": {"pad_terminations": True, "absorbing": True},
+    "today": {"pad_terminations": False, "absorbing": False},
+    "pad_only": {"pad_terminations": True, "absorbing": False},
+}
+
+
+def fill(env_id: str, steps: int, seed: int) -> tuple[RelabelingReplayBuffer, np.ndarray]:
+    """A buffer of ``steps`` transitions; each episode's actions are Gaussian with a scale drawn from ACTION_SCALES.
+
+    :return: the buffer and the lengths of its finished episodes
+    """
+    env = make_vec_env(env_id, 1, seed=seed)
+    buffer = RelabelingReplayBuffer(steps, env.observation_space, env.action_space, device="cpu")
+    rng = np.random.default_rng(seed)
+    obs = env.reset()
+    scale, length, lengths = rng.choice(ACTION_SCALES), 0, []
+    for _ in range(steps):
+        action = np.clip(scale * rng.standard_normal((1, env.action_space.shape[0])), -1.0, 1.0).astype(np.float32)
+        next_obs, rewards, dones, infos = env.step(action)
+        real_next = next_obs.copy()
+        if dones[0] and infos[0].get("terminal_observation") is not None:
+            real_next[0] = infos[0]["terminal_observation"]
+        buffer.add(obs, real_next, action, rewards, dones, infos)
+        obs, length = next_obs, length + 1
+        if dones[0]:
+            lengths.append(length)
+            scale, length = rng.choice(ACTION_SCALES), 0
+    env.close()
+    return buffer, np.asarray(lengths)
+
+
+def run_variant(
+    args: argparse.Namespace, variant: dict, buffer: RelabelingReplayBuffer, heldout: RelabelingReplayBuffer
+) -> dict:
+    anchors = TEACHERS[args.env]
+    teachers = TeacherPanel(ScriptedTeacher(name, w, seed=args.seed + i) for i, (name, w) in enumerate(anchors.items()))
+    config = RewardModelConfig(learning_rate=args.lr, absorbing=variant["absorbing"])
+    with tempfile.TemporaryDirectory() as data_dir:
+        learner = PreferenceRewardLearner(
+            teachers,
+            buffer.observation_space,
+            buffer.action_space,
+            data_dir,
+            config,
+            args.segment_length,
+            UniformQuerySampler(pad_terminations=variant["pad_terminations"]),
+            seed=args.seed,
+        )
+        learner.collect(buffer, args.queries, step=0)
+        padded = float(np.mean([learner.datasets[n].absorbing0.any(axis=1).mean() for n in learner.teacher_names]))
+        start = time.perf_counter()
+        fits = learner.update(epochs=args.epochs)
+        fit_seconds = time.perf_counter() - start
+    n = heldout.size()
+    obs, act, nxt = (th.as_tensor(a[:n, 0]) for a in (heldout.observations, heldout.actions, heldout.next_observations))
+    with th.no_grad():
+        predicted = learner.vector_reward(obs, act, nxt).numpy()
+    per_teacher = {}
+    for j, name in enumerate(learner.teacher_names):
+        true = heldout.native_rewards[:n, 0] @ np.asarray(anchors[name])
+        per_teacher[name] = {
+            **per_state_correlations(predicted[:, j], true),
+            "sign_agreement": float(np.mean(np.sign(predicted[:, j]) == np.sign(true))),
+            "learned_mean": float(predicted[:, j].mean()),
+            "learned_negative_fraction": float((predicted[:, j] < 0).mean()),
+            "true_mean": float(true.mean()),
+            "true_negative_fraction": float((true < 0).mean()),
+            "train_accuracy": fits[name].accuracy,
+        }
+    return {
+        "sign_agreement": float(np.mean([v["sign_agreement"] for v in per_teacher.values()])),
+        "spearman": float(np.mean([v["spearman"] for v in per_teacher.values()])),
+        "padded_segment_fraction": padded,
+        "fit_seconds": fit_seconds,
+        "per_teacher": per_teacher,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--env", default="mo-hopper-v5", choices=sorted(TEACHERS))
+    parser.add_argument("--queries", type=int, default=300, help="queries per teacher")
+    parser.add_argument("--segment-length", type=int, default=50)
+    parser.add_argument("--epochs", type=int, default=100)
+    parser.add_argument("--lr", type=float, default=3e-4, help="reward learning rate (zoo_configs/lemur.yml, MO-Hopper)")
+    parser.add_argument("--buffer-steps", type=int, default=20_000, help="transitions to query from")
+    parser.add_argument("--heldout-steps", type=int, default=5_000, help="held-out transitions to score on")
+    parser.add_argument("--variants", default="absorbing,today", help=f"comma-separated subset of {list(VARIANTS)}")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    th.set_num_threads(args.threads)
+    th.manual_seed(args.seed)
+    buffer, lengths = fill(args.env, args.buffer_steps, args.seed)
+    heldout, _ = fill(args.env, args.heldout_steps, args.seed + 1000)
+    results = {}
+    for name in args.variants.split(","):
+        results[name] = run_variant(args, VARIANTS[name], buffer, heldout)
+        print(f"{name}: {json.dumps(results[name])}", flush=True)
+    main_variant = "absorbing" if "absorbing" in results else next(iter(results))
+    summary = {
+        "env": args.env,
+        "queries_per_teacher": args.queries,
+        "segment_length": args.segment_length,
+        "episodes": len(lengths),
+        "episode_length_median": float(np.median(lengths)),
+        "episodes_shorter_than_H": float(np.mean(lengths < args.segment_length)),
+        "variant": main_variant,
+        "sign_agreement": results[main_variant]["sign_agreement"],
+        "spearman": results[main_variant]["spearman"],
+        "variants": results,
+    }
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()
