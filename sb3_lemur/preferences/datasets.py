@@ -475,6 +475,28 @@ class PreferenceDataset:
                 raise
         self._file_length += len(data)
 
+    def remove_last(self, query_id: int) -> None:
+        """Take back the last stored label (a human labeller's undo): ``labels.bin`` is truncated to the record before
+        it (fsynced) and the in-memory arrays shrink by one.
+
+        :param query_id: the id the last record must carry (a guard against removing someone else's label)
+        :raises ValueError: when the dataset is empty or its last record has another query id
+        """
+        if self._size == 0 or int(self._query_ids[self._size - 1]) != int(query_id):
+            last = int(self._query_ids[self._size - 1]) if self._size else None
+            raise ValueError(f"cannot remove query {query_id} from {self.labels_path}: the last stored query is {last}")
+        with open(self.labels_path, "r+b") as file:
+            data = file.read()
+            payloads, valid_length = scan_records(data)
+            if valid_length != self._file_length or len(payloads) != self._size:
+                raise ValueError(f"{self.labels_path} changed since it was opened: reopen it with PreferenceDataset.open")
+            last_start = valid_length - len(payloads[-1]) - RECORD_HEADER.size
+            file.truncate(last_start)
+            file.flush()
+            os.fsync(file.fileno())
+        self._file_length = last_start
+        self._size -= 1
+
     # ------------------------------------------------------------------ in-memory access
 
     def __len__(self) -> int:

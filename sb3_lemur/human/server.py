@@ -1,0 +1,213 @@
+"""The labelling server: a Flask app that serves each human teacher's queries to the holder of that teacher's token.
+
+Every request carries the token (``?token=`` or the ``X-Labelling-Token`` header); a request without a valid one is
+refused (403) before anything else runs, and a token reaches only its own teacher's queries. Endpoints:
+
+- ``GET /``: the labelling page
+- ``GET /api/progress``: labels given, skips, queries waiting, the budget
+- ``GET /api/next``: lease the next query (``{"query": null}`` when none waits)
+- ``GET /api/queries/<id>``: a query and the state of its clips (``ready``, ``queued``, ``rendering``, ``failed``)
+- ``GET /api/clips/<id>/<side>``: the WebM clip of side ``0`` (left) or ``1`` (right); 202 while it is rendered
+- ``POST /api/answer`` ``{"query_id": int, "label": 0 | 0.5 | 1 | "skip", "time_to_answer_s": float?}``: stored
+  durably before the reply
+- ``POST /api/undo``: take back the last answer
+- ``POST /api/release`` ``{"query_id": int}``: give a shown query back to the queue
+
+Bad requests get a 4xx with ``{"error": "..."}`` and write nothing: 400 (malformed body, label outside {0, 0.5, 1,
+skip}), 403 (token), 404 (unknown query id), 409 (an answer replayed, nothing to undo).
+"""
+
+from __future__ import annotations
+
+import hmac
+import math
+import threading
+from importlib import resources
+from typing import Any
+
+from flask import Flask, Response, g, jsonify, request, send_file
+from werkzeug.exceptions import HTTPException
+from werkzeug.serving import make_server
+
+from sb3_lemur.human.clips import ClipRenderer
+from sb3_lemur.human.teacher import SKIP, HumanTeacher, Query, QueryError
+
+TOKEN_HEADER = "X-Labelling-Token"
+
+
+class BadRequest(QueryError):
+    status = 400
+
+
+def _json_body(allowed: set[str], required: set[str]) -> dict[str, Any]:
+    body = request.get_json(silent=True)
+    if not isinstance(body, dict):
+        raise BadRequest("the body must be a JSON object")
+    unknown = sorted(set(body) - allowed)
+    if unknown:
+        raise BadRequest(f"unknown field {unknown[0]!r}: allowed fields are {', '.join(sorted(allowed))}")
+    missing = sorted(required - set(body))
+    if missing:
+        raise BadRequest(f"missing field {missing[0]!r}")
+    return body
+
+
+def _query_id(value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise BadRequest(f"query_id must be an integer, got {value!r}")
+    return value
+
+
+def create_app(teachers: list[HumanTeacher], renderer: ClipRenderer | None = None) -> Flask:
+    """The labelling app for some human teachers (one token each).
+
+    :param teachers: the human teachers it serves
+    :param renderer: renders their clips; None serves queries without clips (``clips: "unavailable"``)
+    """
+    app = Flask(__name__, static_folder=None)
+    page = resources.files("sb3_lemur.human").joinpath("static/index.html").read_text(encoding="utf-8")
+
+    @app.before_request
+    def check_token() -> Any:
+        token = request.args.get("token") or request.headers.get(TOKEN_HEADER) or ""
+        for teacher in teachers:
+            if hmac.compare_digest(token.encode(), teacher.token.encode()):
+                g.teacher = teacher
+                return None
+        return jsonify(error="missing or wrong token: open the URL the training run printed"), 403
+
+    @app.errorhandler(QueryError)
+    def query_error(error: QueryError) -> Any:
+        return jsonify(error=str(error)), error.status
+
+    @app.errorhandler(HTTPException)
+    def http_error(error: HTTPException) -> Any:
+        return jsonify(error=error.description), error.code
+
+    def clip_status(teacher: HumanTeacher, query: Query) -> str:
+        return "unavailable" if renderer is None else renderer.status(teacher, query)
+
+    def describe(teacher: HumanTeacher, query: Query) -> dict[str, Any]:
+        return {
+            "id": query.query_id,
+            "state": query.state,
+            "step": query.step,
+            "clips": clip_status(teacher, query),
+            "clip_error": None if renderer is None else renderer.error(teacher, query.query_id),
+            "weight_asked": None if query.weight is None else [float(w) for w in query.weight],
+            "prediction": query.prediction,
+            "padded": [bool(query.mask(side) is not None and query.mask(side).any()) for side in "01"],
+        }
+
+    @app.get("/")
+    def index() -> Response:
+        return Response(page, mimetype="text/html")
+
+    @app.get("/api/progress")
+    def progress() -> Any:
+        return jsonify(g.teacher.progress())
+
+    @app.get("/api/next")
+    def next_query() -> Any:
+        teacher: HumanTeacher = g.teacher
+        query = teacher.next_query()
+        return jsonify(query=None if query is None else describe(teacher, query), progress=teacher.progress())
+
+    @app.get("/api/queries/<int:query_id>")
+    def show_query(query_id: int) -> Any:
+        teacher: HumanTeacher = g.teacher
+        return jsonify(describe(teacher, teacher.query(query_id)))
+
+    @app.get("/api/clips/<int:query_id>/<side>")
+    def clip(query_id: int, side: str) -> Any:
+        teacher: HumanTeacher = g.teacher
+        if side not in ("0", "1"):
+            raise BadRequest(f"side must be 0 (left) or 1 (right), got {side!r}")
+        query = teacher.query(query_id)
+        state = clip_status(teacher, query)
+        if state == "unavailable":
+            return jsonify(error="this server renders no clips"), 404
+        if state == "failed":
+            return jsonify(error=f"rendering failed: {renderer.error(teacher, query_id)}"), 500  # type: ignore[union-attr]
+        if state != "ready":
+            return jsonify(status=state), 202, {"Retry-After": "1"}
+        return send_file(renderer.path(teacher, query_id, side), mimetype="video/webm", max_age=3600)  # type: ignore[union-attr]
+
+    @app.post("/api/answer")
+    def answer() -> Any:
+        teacher: HumanTeacher = g.teacher
+        body = _json_body({"query_id", "label", "time_to_answer_s"}, {"query_id", "label"})
+        query_id = _query_id(body["query_id"])
+        label = body["label"]
+        if label != SKIP and (isinstance(label, bool) or not isinstance(label, int | float)):
+            raise BadRequest(f"label must be 0, 0.5, 1 or 'skip', got {label!r}")
+        elapsed = body.get("time_to_answer_s")
+        if elapsed is not None and (
+            isinstance(elapsed, bool) or not isinstance(elapsed, int | float) or not math.isfinite(elapsed) or elapsed < 0
+        ):
+            raise BadRequest(f"time_to_answer_s must be a non-negative number of seconds, got {elapsed!r}")
+        event = teacher.answer(query_id, label, elapsed)
+        return jsonify(event=event, progress=teacher.progress())
+
+    @app.post("/api/undo")
+    def undo() -> Any:
+        teacher: HumanTeacher = g.teacher
+        return jsonify(query_id=teacher.undo(), progress=teacher.progress())
+
+    @app.post("/api/release")
+    def release() -> Any:
+        teacher: HumanTeacher = g.teacher
+        body = _json_body({"query_id"}, {"query_id"})
+        teacher.release(_query_id(body["query_id"]))
+        return jsonify(released=body["query_id"])
+
+    return app
+
+
+class LabellingServer:
+    """The labelling app served from a background thread of the training process.
+
+    :param teachers: the human teachers
+    :param renderer: their clip renderer (started and stopped with the server)
+    :param host: interface to bind; ``127.0.0.1`` (the default) keeps the page on this machine
+    :param port: TCP port; 0 picks a free one
+    """
+
+    def __init__(
+        self, teachers: list[HumanTeacher], renderer: ClipRenderer | None = None, host: str = "127.0.0.1", port: int = 0
+    ):
+        self.teachers = teachers
+        self.renderer = renderer
+        self.host = host
+        self.app = create_app(teachers, renderer)
+        self._server = make_server(host, port, self.app, threaded=True)
+        self.port = int(self._server.server_port)
+        self._thread: threading.Thread | None = None
+
+    def url(self, teacher: HumanTeacher) -> str:
+        """The page's address for one teacher, token included."""
+        return f"http://{self.host}:{self.port}/?token={teacher.token}"
+
+    @property
+    def urls(self) -> dict[str, str]:
+        """Teacher name -> the address of their labelling page."""
+        return {teacher.name: self.url(teacher) for teacher in self.teachers}
+
+    def start(self) -> LabellingServer:
+        """Serve (and render clips) in daemon threads."""
+        if self.renderer is not None:
+            for teacher in self.teachers:
+                self.renderer.watch(teacher)
+            self.renderer.start()
+        self._thread = threading.Thread(target=self._server.serve_forever, name="lemur-labelling-server", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop serving and rendering."""
+        self._server.shutdown()
+        self._server.server_close()
+        if self._thread is not None:
+            self._thread.join(5)
+        if self.renderer is not None:
+            self.renderer.stop()

@@ -1,0 +1,39 @@
+"""The ``human:`` section of a run's config: where the labelling page is served and when human labels refit a model."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class HumanConfig:
+    """Settings of the human teachers of a run (see :mod:`sb3_lemur.human`).
+
+    :param host: interface the labelling server binds to; ``127.0.0.1`` keeps it on this machine (``--host 0.0.0.0``
+        exposes it on purpose)
+    :param port: TCP port; 0 picks a free one (printed with the URLs)
+    :param refit_labels: refit a human teacher's reward model, between MORL turns, once this many new labels arrived
+        since its last fit
+    :param lease_timeout_s: a query shown but not answered goes back to the queue after this many seconds
+    :param fps: frames per second of the rendered clips
+    :param frame_size: height and width in pixels of the rendered clips (a multiple of 16)
+    """
+
+    host: str = "127.0.0.1"
+    port: int = 0
+    refit_labels: int = 10
+    lease_timeout_s: float = 300.0
+    fps: int = 15
+    frame_size: int = 256
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.port, int) or not 0 <= self.port <= 65535:
+            raise ValueError(f"port must be an integer in [0, 65535] (0 picks a free one), got {self.port!r}")
+        if not isinstance(self.refit_labels, int) or self.refit_labels < 1:
+            raise ValueError(f"refit_labels must be a positive integer, got {self.refit_labels!r}")
+        if not self.lease_timeout_s > 0:
+            raise ValueError(f"lease_timeout_s must be > 0 seconds, got {self.lease_timeout_s!r}")
+        if not isinstance(self.fps, int) or self.fps < 1:
+            raise ValueError(f"fps must be a positive integer, got {self.fps!r}")
+        if not isinstance(self.frame_size, int) or self.frame_size < 16 or self.frame_size % 16:
+            raise ValueError(f"frame_size must be a multiple of 16 pixels (>= 16), got {self.frame_size!r}")
