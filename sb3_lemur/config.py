@@ -11,6 +11,7 @@ import numpy as np
 import yaml
 
 from sb3_lemur.baselines.settings import EnvelopeConfig, FPbRLConfig, MORALConfig, PPOConfig
+from sb3_lemur.human.settings import HumanConfig
 from sb3_lemur.reward_models.config import RewardModelConfig
 from sb3_lemur.scalarization import check_weight
 
@@ -33,21 +34,27 @@ class TeacherConfig:
     """One teacher.
 
     :param name: unique name (names its dataset, model and log keys)
-    :param weights: ground-truth weights of a scripted teacher over the native objectives (its anchor)
+    :param weights: ground-truth weights of a scripted teacher over the native objectives (its anchor); for a human
+        teacher, the declared anchor (default: the centre of the simplex)
     :param preset: B-Pref preset (oracle, stoc, mistake, skip, myopic, equal)
     :param eps: mistake probability, overrides the preset's
     :param start_step: env step (of the MORL stage) at which the teacher joins; 0 = from the start
     :param schedule: ``[[step, weights], ...]`` later changes of the ground-truth weights (non-stationary teacher)
     :param scale: typical |segment utility| for the skip / equal thresholds of the presets
+    :param kind: ``scripted`` (answers from the ground-truth reward) or ``human`` (a person, on the labelling page)
     """
 
     name: str
-    weights: list[float]
+    weights: list[float] | None = None
     preset: str = "oracle"
     eps: float | None = None
     start_step: int = 0
     schedule: list[list[Any]] = field(default_factory=list)
     scale: float = 1.0
+    kind: str = "scripted"
+
+
+TEACHER_KINDS = ("scripted", "human")
 
 
 @dataclass
@@ -150,6 +157,7 @@ class LemurConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     fpbrl: FPbRLConfig = field(default_factory=FPbRLConfig)
     moral: MORALConfig = field(default_factory=MORALConfig)
+    human: HumanConfig = field(default_factory=HumanConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (what ``config.yml`` holds)."""
@@ -165,6 +173,7 @@ _SECTIONS = {
     "ppo": PPOConfig,
     "fpbrl": FPbRLConfig,
     "moral": MORALConfig,
+    "human": HumanConfig,
 }
 _INT_KEYS = {"n_timesteps", "explorer_steps", "buffer_size", "feedback_interval", "checkpoint_freq", "total_queries"}
 
@@ -201,6 +210,8 @@ def parse_config(values: dict[str, Any], where: str = "config") -> LemurConfig:
     for name, cls in _SECTIONS.items():
         values[name] = _build(cls, values.get(name, {}) or {}, f"{where} [{name}]")
     teachers = values.get("teachers") or []
+    if teachers == "human":  # ``-params teachers:human``: one person labels, at the centre of the simplex
+        teachers = [{"name": "human", "kind": "human"}]
     if not isinstance(teachers, list) or not teachers:
         raise ConfigError(f"{where}: 'teachers' must be a non-empty list of {{name, weights}} entries")
     values["teachers"] = [_build(TeacherConfig, t, f"{where} [teachers[{i}]]") for i, t in enumerate(teachers)]
@@ -213,10 +224,19 @@ def _validate(config: LemurConfig, where: str) -> None:
     names = [t.name for t in config.teachers]
     if len(set(names)) != len(names):
         raise ConfigError(f"{where}: teacher names must be unique, got {names}")
-    dims = {len(t.weights) for t in config.teachers}
-    if len(dims) != 1:
+    for teacher in config.teachers:
+        if teacher.kind not in TEACHER_KINDS:
+            raise ConfigError(f"{where}: teacher {teacher.name!r} has kind {teacher.kind!r}: use 'scripted' or 'human'")
+        if teacher.kind == "scripted" and teacher.weights is None:
+            raise ConfigError(f"{where}: scripted teacher {teacher.name!r} needs weights (one per native objective)")
+        if teacher.kind == "human" and teacher.schedule:
+            raise ConfigError(f"{where}: human teacher {teacher.name!r} cannot have a schedule: remove it")
+    dims = {len(t.weights) for t in config.teachers if t.weights is not None}
+    if len(dims) > 1:
         raise ConfigError(f"{where}: every teacher needs the same number of weights (one per native objective), got {dims}")
     for teacher in config.teachers:
+        if teacher.weights is None:
+            continue
         try:
             check_weight(teacher.weights, None, name=f"teacher {teacher.name!r} weights")
             for entry in teacher.schedule:

@@ -21,6 +21,8 @@ from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.config import ConfigError, LemurConfig, TeacherConfig, parse_config
 from sb3_lemur.env_util import make_mo_env, make_vec_env, reward_space_of
 from sb3_lemur.exploration import make_explorer, pretrain
+from sb3_lemur.human.settings import HumanConfig
+from sb3_lemur.human.teacher import HumanTeacher
 from sb3_lemur.metrics.alignment import reward_alignment
 from sb3_lemur.morld.evaluation import learned_rewards
 from sb3_lemur.morld.members import check_sac_action_space
@@ -38,12 +40,15 @@ STATE_FILE = "lemur.json"
 ALIGNMENT_KEYS = ("spearman", "pearson", "voc_traj", "kendall_tau", "tac")
 
 
-def build_teacher(config: TeacherConfig, seed: int) -> ScriptedTeacher:
-    """A scripted teacher from its config entry (preset, mistake rate, weight schedule).
+def build_teacher(config: TeacherConfig, seed: int, human: HumanConfig | None = None) -> Teacher:
+    """A teacher from its config entry: scripted (preset, mistake rate, weight schedule) or human (a labelling page).
 
     :param config: the entry
     :param seed: its label-noise seed
+    :param human: the run's ``human`` section (lease timeout of a human teacher)
     """
+    if config.kind == "human":
+        return HumanTeacher(config.name, config.weights, lease_timeout_s=(human or HumanConfig()).lease_timeout_s)
     weights: Any = config.weights
     if config.schedule:
         weights = WeightSchedule([(0, config.weights), *[(int(step), w) for step, w in config.schedule]])
@@ -121,14 +126,28 @@ class LEMUR:
         self.eval_env = make_mo_env(env_id, **config.env_kwargs)
         check_sac_action_space(self.env)
         native_dim = reward_space_of(self.eval_env).shape[0]
+        humans = [tc.name for tc in config.teachers if tc.kind == "human"]
+        if humans and (self.algo != "lemur" or type(self) is not LEMUR):
+            raise ConfigError(
+                f"human teachers ({', '.join(humans)}) need --algo lemur: {self.algo} reads every teacher's ground truth "
+                "or pools their labels"
+            )
         for tc in config.teachers:
+            if tc.kind == "human" and tc.weights is None:
+                tc.weights = [1.0 / native_dim] * native_dim  # a person's declared anchor: the simplex centre
             if len(tc.weights) != native_dim:
                 raise ConfigError(
                     f"teacher {tc.name!r} has {len(tc.weights)} weights but {env_id} has {native_dim} native objectives"
                 )
         self.all_teachers: list[Teacher] = teachers or [
-            build_teacher(t, seed + 101 * i) for i, t in enumerate(config.teachers)
+            build_teacher(t, seed + 101 * i, config.human) for i, t in enumerate(config.teachers)
         ]
+        for teacher in self.all_teachers:
+            if isinstance(teacher, HumanTeacher):
+                teacher.budget = config.total_queries
+                if teacher.anchor is None:
+                    teacher.anchor = np.full(native_dim, 1.0 / native_dim, dtype=np.float32)
+        self.labelling: Any = None  # the labelling server, once started
         self.start_steps = {t.name: t.start_step for t in config.teachers}
         self.active = [t.name for t in config.teachers if t.start_step == 0]
         self.explorer_timesteps = 0
@@ -274,15 +293,79 @@ class LEMUR:
         """Labels stored per active teacher."""
         return {} if self.learner is None else self.learner.queries_used()
 
+    # ------------------------------------------------------------------ human teachers
+    def human_teachers(self) -> list[HumanTeacher]:
+        """The run's human teachers (active or not)."""
+        return [t for t in self.all_teachers if isinstance(t, HumanTeacher)]
+
+    def start_labelling(self, host: str | None = None, port: int | None = None, quiet: bool = False) -> dict[str, str]:
+        """Serve the labelling page of the human teachers (idempotent; :meth:`learn` calls it) and print their URLs.
+
+        :param host: interface to bind (default: the config's ``human.host``, 127.0.0.1)
+        :param port: TCP port (default: the config's ``human.port``; 0 picks a free one)
+        :param quiet: do not print the URLs
+        :return: teacher name -> URL of their page (empty without human teachers)
+        """
+        humans = self.human_teachers()
+        if not humans:
+            return {}
+        if self.labelling is None:
+            from sb3_lemur.human.clips import ClipRenderer
+            from sb3_lemur.human.server import LabellingServer
+
+            settings = self.config.human
+            env_id, env_kwargs = self.env_id, dict(self.config.env_kwargs)
+            renderer = ClipRenderer(
+                lambda: make_mo_env(env_id, render_mode="rgb_array", **env_kwargs), settings.fps, settings.frame_size
+            )
+            self.labelling = LabellingServer(
+                humans, renderer, settings.host if host is None else host, settings.port if port is None else port
+            ).start()
+            if not quiet:
+                for name, url in self.labelling.urls.items():
+                    print(f"labelling page for teacher {name}: {url}", flush=True)
+        return self.labelling.urls
+
+    def close(self) -> None:
+        """Stop the labelling server (unanswered queries stay on disk: a resumed run serves them again)."""
+        if self.labelling is not None:
+            self.labelling.stop()
+            self.labelling = None
+
+    def _refit_human_teachers(self) -> None:
+        """Between MORL turns: refit every human teacher's model that got ``human.refit_labels`` new labels."""
+        if self.learner is None:
+            return
+        for teacher in self.human_teachers():
+            teacher.current_step = self.num_timesteps
+        due = [
+            n for n in self.learner.asynchronous_teachers()
+            if n in self.active and self.learner.new_labels(n) >= self.config.human.refit_labels
+        ]  # fmt: skip
+        if due:
+            fits = self.learner.update(teachers=due)
+            self.last_fit.update({n: {"loss": f.loss, "accuracy": f.accuracy, "queries": f.n_queries} for n, f in fits.items()})
+            if fits and self.config.relabel_all:
+                self.buffer.relabel_all()
+
     def _feedback(self, names: list[str], step: int) -> None:
         assert self.learner is not None
         budget = self.config.total_queries
-        due = {n: min(self.config.queries_per_session, budget - self.learner.queries_used()[n]) for n in names}
+        used = self.learner.queries_used()
+        # A human teacher's queries still waiting for an answer count against the budget: the queue never outgrows it.
+        due = {n: min(self.config.queries_per_session, budget - used[n] - self.learner.outstanding(n)) for n in names}
         due = {n: q for n, q in due.items() if q > 0}
         for name, n_queries in due.items():
             self.learner.collect(self.buffer, n_queries, step, teachers=[name])
-        fits = self.learner.update(teachers=[n for n in names if len(self.learner.datasets[n]) > 0])
-        self.last_fit = {n: {"loss": f.loss, "accuracy": f.accuracy, "queries": f.n_queries} for n, f in fits.items()}
+        waiting = set(self.learner.asynchronous_teachers())
+        refit = self.config.human.refit_labels
+        fits = self.learner.update(
+            teachers=[
+                n for n in names
+                if len(self.learner.datasets[n]) > 0 and (n not in waiting or self.learner.new_labels(n) >= refit)
+            ]
+        )  # fmt: skip
+        self.last_fit.update({n: {"loss": f.loss, "accuracy": f.accuracy, "queries": f.n_queries} for n, f in fits.items()})
         if fits and self.config.relabel_all:
             self.buffer.relabel_all()
         self.sessions += 1
@@ -296,7 +379,10 @@ class LEMUR:
         return len(valid_segment_starts(self.buffer, self.config.segment_length, self._pad_terminations())[0]) > 0
 
     def _budget_left(self) -> bool:
-        return self.learner is not None and any(v < self.config.total_queries for v in self.learner.queries_used().values())
+        learner = self.learner
+        return learner is not None and any(
+            v + learner.outstanding(n) < self.config.total_queries for n, v in learner.queries_used().items()
+        )
 
     def _active_ref_point(self) -> np.ndarray | None:
         """The configured reference point restricted to the active teachers, in their order."""
@@ -368,6 +454,7 @@ class LEMUR:
         start = time.perf_counter()
         config = self.config
         target = config.n_timesteps if total_timesteps is None else int(total_timesteps)
+        self.start_labelling()
         try:
             # Stage 0: unsupervised pre-training, in checkpointed chunks.
             while self.explorer_timesteps < config.explorer_steps:
@@ -421,6 +508,7 @@ class LEMUR:
             self.population.teacher_weights = truth
             if self.oracle and not np.allclose(truth, self.reward.teacher_weights):
                 self.reward.set_teacher_weights(truth)
+        self._refit_human_teachers()
         if self.learner is not None and self._budget_left():
             if self.last_feedback_step is None:
                 # Without pre-training the first session waits until the buffer holds one segment per query.
@@ -433,6 +521,8 @@ class LEMUR:
     def _log_extras(self, logger: Any) -> None:
         for name, used in self.queries_used().items():
             logger.record(f"reward/{name}_queries", used)
+            if self.learner is not None and name in self.learner.asynchronous_teachers():
+                logger.record(f"reward/{name}_waiting", self.learner.outstanding(name))
         for name, fit in self.last_fit.items():
             logger.record(f"reward/{name}_loss", fit["loss"])
             logger.record(f"reward/{name}_accuracy", fit["accuracy"])

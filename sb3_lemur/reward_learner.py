@@ -11,14 +11,20 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_lemur.atomic_io import torch_save_atomically
-from sb3_lemur.preferences.datasets import PreferenceDataset
+from sb3_lemur.preferences.datasets import SEGMENT_FIELDS, PreferenceDataset
 from sb3_lemur.preferences.query_sampling import QuerySampler, UniformQuerySampler
-from sb3_lemur.preferences.segments import EpisodeStore
+from sb3_lemur.preferences.segments import EpisodeStore, SegmentBatch
 from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
 from sb3_lemur.reward_models.config import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.reward_models.training import FitResult, PreferenceData, PreferenceTrainer
 from sb3_lemur.reward_models.vector_reward import VectorRewardModel, load_teacher_model, save_teacher_model
+
+
+def is_asynchronous(teacher: Teacher) -> bool:
+    """True for a teacher that answers later (a :class:`~sb3_lemur.human.HumanTeacher`): it is asked with
+    ``enqueue`` and stores its own answers, so a feedback session never waits for it."""
+    return bool(getattr(teacher, "asynchronous", False))
 
 
 @dataclass
@@ -82,6 +88,7 @@ class PreferenceRewardLearner:
         self.datasets: dict[str, PreferenceDataset] = {}
         self.trainers: dict[str, PreferenceTrainer] = {}
         self.fitted: dict[str, bool] = {}
+        self.fit_sizes: dict[str, int] = {}  # labels in each dataset at its last fit
         self.vector_reward = VectorRewardModel([])
         for teacher in panel:
             self.add_teacher(teacher)
@@ -127,8 +134,45 @@ class PreferenceRewardLearner:
         self.datasets[name] = dataset
         self.trainers[name] = PreferenceTrainer(model, np.random.default_rng(int(trainer_seed)))
         self.fitted[name] = False
+        self.fit_sizes[name] = 0
         self.vector_reward.add_teacher(model)
+        if is_asynchronous(teacher):
+            teacher.attach(dataset)  # type: ignore[attr-defined]
+            self.vector_reward.set_muted(name, True)  # no reward component before the first fit
         return model
+
+    def asynchronous_teachers(self) -> list[str]:
+        """Names of the teachers that answer later (human teachers), in component order."""
+        return [t.name for t in self.panel if is_asynchronous(t)]
+
+    def outstanding(self, name: str) -> int:
+        """Queries asked of a teacher and not answered yet (always 0 for a synchronous teacher)."""
+        teacher = self.panel[name]
+        return teacher.outstanding() if is_asynchronous(teacher) else 0  # type: ignore[attr-defined]
+
+    def new_labels(self, name: str) -> int:
+        """Labels a teacher gave since its model's last fit."""
+        return len(self.datasets[name]) - self.fit_sizes[name]
+
+    def predict_preferences(self, name: str, first: SegmentBatch, second: SegmentBatch) -> np.ndarray | None:
+        """The fitted model's P[second preferred] per pair (mean over its uncertainty), or None before the first fit.
+
+        :param name: the teacher
+        :param first: B first segments
+        :param second: B second segments
+        """
+        model = self.fitted_model(name)
+        if model is None or len(first) == 0:
+            return None
+
+        def tensors(batch: SegmentBatch) -> tuple[th.Tensor, ...]:
+            return tuple(
+                th.as_tensor(np.asarray(x), dtype=th.float32, device=model.device)
+                for x in (batch.observations, batch.actions, batch.next_observations)
+            )
+
+        probabilities = model.preference_probabilities(tensors(first), tensors(second), 8, np.random.default_rng(0))
+        return probabilities.mean(0).cpu().numpy()
 
     def rng_states(self) -> dict[str, dict]:
         """Bit-generator states of the per-teacher trainers (for checkpoints)."""
@@ -154,6 +198,14 @@ class PreferenceRewardLearner:
             dataset = self.datasets[name]
             model = self.fitted_model(name)
             first, second = self.query_sampler.sample_pairs(store, n_queries, self.segment_length, self.query_rng, model)
+            if is_asynchronous(teacher):
+                # A human answers later, in the browser: the queries are recorded and the session goes on.
+                ids = teacher.enqueue(first, second, step)  # type: ignore[attr-defined]
+                predictions = self.predict_preferences(name, first, second)
+                if predictions is not None:
+                    teacher.set_predictions(dict(zip(ids, predictions.tolist())))  # type: ignore[attr-defined]
+                reports[name] = FeedbackReport(asked=n_queries, answered=0, total=len(dataset))
+                continue
             chunk = self.max_queries_per_call or n_queries
             answered = 0
             for begin in range(0, n_queries, chunk):
@@ -179,11 +231,33 @@ class PreferenceRewardLearner:
             n_epochs = epochs or (
                 trainer.model.config.epochs_update if self.fitted[name] else trainer.model.config.epochs_first
             )
-            results[name] = trainer.fit(PreferenceData.from_dataset(dataset), n_epochs)
+            teacher = self.panel[name]
+            if is_asynchronous(teacher):
+                with teacher.lock:  # type: ignore[attr-defined]  # the labelling server appends from its own thread
+                    data = PreferenceData(*(np.array(getattr(dataset, f)) for f in PreferenceData.__dataclass_fields__))
+            else:
+                data = PreferenceData.from_dataset(dataset)
+            results[name] = trainer.fit(data, n_epochs)
             self.fitted[name] = True
+            self.fit_sizes[name] = len(data)
+            if is_asynchronous(teacher):
+                self._after_human_fit(name)
         if results:
             self.vector_reward.bump_version()
         return results
+
+    def _after_human_fit(self, name: str) -> None:
+        """A human teacher's model was fitted: its component counts, and the page shows its predictions."""
+        teacher = self.panel[name]
+        teacher.fitted = True  # type: ignore[attr-defined]
+        self.vector_reward.set_muted(name, False)
+        pending = teacher.unanswered()  # type: ignore[attr-defined]
+        if pending:
+            first = SegmentBatch(*(np.stack([q.segments["0"][f] for q in pending]) for f in SEGMENT_FIELDS))
+            second = SegmentBatch(*(np.stack([q.segments["1"][f] for q in pending]) for f in SEGMENT_FIELDS))
+            predictions = self.predict_preferences(name, first, second)
+            if predictions is not None:
+                teacher.set_predictions({q.query_id: p for q, p in zip(pending, predictions.tolist())})  # type: ignore[attr-defined]
 
     # ------------------------------------------------------------------ persistence
     def save_models(self, directory: str | os.PathLike) -> None:
@@ -212,4 +286,8 @@ class PreferenceRewardLearner:
             state = th.load(path / f"{name}.optim.pt", map_location=self.device, weights_only=False)
             trainer.optimizer.load_state_dict(state["optimizer"])
             self.fitted[name] = bool(state["fitted"])
+            teacher = self.panel[name]
+            if is_asynchronous(teacher) and self.fitted[name]:
+                teacher.fitted = True  # type: ignore[attr-defined]
+                self.vector_reward.set_muted(name, False)
         self.vector_reward.bump_version()

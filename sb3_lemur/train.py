@@ -53,6 +53,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots at the end")
     parser.add_argument("--verbose", type=int, default=1)
+    parser.add_argument(
+        "--host", help="interface the labelling page of human teachers binds to (default 127.0.0.1: this machine only)"
+    )
+    parser.add_argument("--port", type=int, help="TCP port of the labelling page (default: a free one)")
     return parser
 
 
@@ -109,7 +113,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         print(f"error: {error}", file=sys.stderr)
         raise SystemExit(2) from None
     print(f"run directory: {run_dir}")
-    lemur.learn(n_timesteps, progress_bar=args.progress)
+    try:
+        lemur.start_labelling(args.host, args.port)
+    except OSError as error:
+        print(f"error: the labelling page cannot listen on {args.host}:{args.port}: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+    try:
+        lemur.learn(n_timesteps, progress_bar=args.progress)
+    finally:
+        lemur.close()
     results = lemur.results()
     path = write_results(run_dir, results)
     print(f"results: {path}")

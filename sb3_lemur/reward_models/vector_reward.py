@@ -37,6 +37,7 @@ class VectorRewardModel(TransitionReward):
     def __init__(self, models: list[TeacherRewardModel]):
         super().__init__()
         self.models: list[TeacherRewardModel] = []
+        self.muted: set[str] = set()  # teachers whose component is 0 (a human teacher before their first fit)
         for model in models:
             self.add_teacher(model)
 
@@ -97,10 +98,23 @@ class VectorRewardModel(TransitionReward):
         columns = []
         with th.no_grad():
             for model in self.models:
+                if model.teacher_name in self.muted:
+                    columns.append(th.zeros(obs.shape[:-1], device=device))
+                    continue
                 cond = native_weight if model.config.conditioning == "member_weight" else None
                 shift = model.absorbing_utility(cond)
                 columns.append(model(obs, act, nxt, cond) - shift)
         return th.stack(columns, dim=-1).to(observations.device)
+
+    def set_muted(self, name: str, muted: bool) -> None:
+        """Make a teacher's component 0 (``muted``) or its model's output again; cached values become stale.
+
+        :param name: the teacher
+        :param muted: True for a zero component
+        """
+        if muted != (name in self.muted):
+            (self.muted.add if muted else self.muted.discard)(name)
+            self.bump_version()
 
     # ------------------------------------------------------------------ persistence
     def save(self, directory: str | os.PathLike) -> None:
