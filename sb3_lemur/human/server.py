@@ -27,12 +27,19 @@ from typing import Any
 
 from flask import Flask, Response, g, jsonify, request, send_file
 from werkzeug.exceptions import HTTPException
-from werkzeug.serving import make_server
+from werkzeug.serving import WSGIRequestHandler, make_server
 
 from sb3_lemur.human.clips import ClipRenderer
 from sb3_lemur.human.teacher import SKIP, HumanTeacher, Query, QueryError
 
 TOKEN_HEADER = "X-Labelling-Token"
+
+
+class QuietRequestHandler(WSGIRequestHandler):
+    """Werkzeug's handler without its access log (whose lines would hold the tokens)."""
+
+    def log_request(self, code: int | str = "-", size: int | str = "-") -> None:
+        pass
 
 
 class BadRequest(QueryError):
@@ -180,7 +187,7 @@ class LabellingServer:
         self.renderer = renderer
         self.host = host
         self.app = create_app(teachers, renderer)
-        self._server = make_server(host, port, self.app, threaded=True)
+        self._server = make_server(host, port, self.app, threaded=True, request_handler=QuietRequestHandler)
         self.port = int(self._server.server_port)
         self._thread: threading.Thread | None = None
 
