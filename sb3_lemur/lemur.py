@@ -344,7 +344,9 @@ class LEMUR:
         ]  # fmt: skip
         if due:
             fits = self.learner.update(teachers=due)
-            self.last_fit.update({n: {"loss": f.loss, "accuracy": f.accuracy, "queries": f.n_queries} for n, f in fits.items()})
+            self.last_fit.update(
+                {n: {"loss": f.loss, "accuracy": f.accuracy, "queries": f.n_queries} for n, f in fits.items()}
+            )
             if fits and self.config.relabel_all:
                 self.buffer.relabel_all()
 

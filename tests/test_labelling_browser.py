@@ -80,7 +80,9 @@ def test_label_a_run_in_the_browser(browser, tmp_path):
             wait.until(lambda d: body.get_attribute("data-shown") == str(query_id))
             assert body.get_attribute("data-clips") == "ready"
             # Chromium decodes the clips: both videos have frames.
-            wait.until(lambda d: d.execute_script("return [0, 1].every(i => document.getElementById('v' + i).readyState >= 2)"))
+            wait.until(
+                lambda d: d.execute_script("return [0, 1].every(i => document.getElementById('v' + i).readyState >= 2)")
+            )
 
         for query_id, key in enumerate([Keys.ARROW_RIGHT, Keys.ARROW_DOWN, "s", Keys.ARROW_LEFT, Keys.ARROW_RIGHT]):
             shown(query_id)

@@ -151,11 +151,7 @@ class HumanTeacher:
                 query = Query(
                     int(record["query_id"]),
                     {
-                        side: {
-                            f: record[f + side]
-                            for f in (*SEGMENT_FIELDS, "padding_mask")
-                            if f + side in record
-                        }
+                        side: {f: record[f + side] for f in (*SEGMENT_FIELDS, "padding_mask") if f + side in record}
                         for side in "01"
                     },
                     int(record["step"]),
@@ -191,9 +187,7 @@ class HumanTeacher:
                 listener(self, queries)
 
     # ------------------------------------------------------------------ the learner's side
-    def enqueue(
-        self, first: SegmentBatch, second: SegmentBatch, step: int, weight: np.ndarray | None = None
-    ) -> list[int]:
+    def enqueue(self, first: SegmentBatch, second: SegmentBatch, step: int, weight: np.ndarray | None = None) -> list[int]:
         """Ask B queries without waiting: they are recorded durably and served to the labeller in order.
 
         :param first: the B first segments
@@ -333,7 +327,10 @@ class HumanTeacher:
             }
             if not skip and self.dataset is not None:
                 self.dataset.append(
-                    query.batch("0"), query.batch("1"), np.array([float(label)]), int(self.current_step),
+                    query.batch("0"),
+                    query.batch("1"),
+                    np.array([float(label)]),
+                    int(self.current_step),
                     np.array([query_id]),
                 )
             if self.log is not None:
@@ -360,7 +357,13 @@ class HumanTeacher:
                 self.dataset.remove_last(query_id)
             if self.log is not None:
                 self.log.add_event(
-                    {"event": "undo", "query_id": query_id, "teacher": self.name, "labeller": self.labeller, "time": time.time()}
+                    {
+                        "event": "undo",
+                        "query_id": query_id,
+                        "teacher": self.name,
+                        "labeller": self.labeller,
+                        "time": time.time(),
+                    }
                 )
             self._history.pop()
             query.state = "queued"
