@@ -211,7 +211,9 @@ def parse_config(values: dict[str, Any], where: str = "config") -> LemurConfig:
         values[name] = _build(cls, values.get(name, {}) or {}, f"{where} [{name}]")
     teachers = values.get("teachers") or []
     if teachers == "human":  # ``-params teachers:human``: one person labels, at the centre of the simplex
-        teachers = [{"name": "human", "kind": "human"}]
+        teachers = values["teachers"] = [{"name": "human", "kind": "human"}]
+        if len(values.get("ref_point") or []) != 1:
+            values["ref_point"] = None  # the env block's reference point was one entry per replaced teacher
     if not isinstance(teachers, list) or not teachers:
         raise ConfigError(f"{where}: 'teachers' must be a non-empty list of {{name, weights}} entries")
     values["teachers"] = [_build(TeacherConfig, t, f"{where} [teachers[{i}]]") for i, t in enumerate(teachers)]
