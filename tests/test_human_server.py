@@ -269,3 +269,16 @@ def test_padded_steps_render_as_an_episode_over_card():
     assert frames[0].shape == (64, 64, 3) and not np.array_equal(frames[0], card)
     assert np.array_equal(frames[1], card) and np.array_equal(frames[2], card)
     assert (card != card[0, 0]).any()  # the card has its text on it
+
+
+def test_a_mujoco_observation_puts_the_renderer_env_in_that_state():
+    from sb3_lemur.human.clips import state_setter_for
+
+    live = make_mo_env("mo-halfcheetah-v5")
+    observation, _ = live.reset(seed=1)
+    for _ in range(5):
+        observation, *_ = live.step(live.action_space.sample())
+    drawn = make_mo_env("mo-halfcheetah-v5")
+    drawn.reset(seed=2)
+    state_setter_for(drawn)(drawn.unwrapped, observation)
+    np.testing.assert_allclose(drawn.unwrapped._get_obs(), observation, atol=1e-5)
