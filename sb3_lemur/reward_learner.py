@@ -166,10 +166,11 @@ class PreferenceRewardLearner:
             return None
 
         def tensors(batch: SegmentBatch) -> tuple[th.Tensor, ...]:
-            return tuple(
+            arrays = tuple(
                 th.as_tensor(np.asarray(x), dtype=th.float32, device=model.device)
                 for x in (batch.observations, batch.actions, batch.next_observations)
             )
+            return (*arrays, th.as_tensor(batch.absorbing_mask, device=model.device))
 
         probabilities = model.preference_probabilities(tensors(first), tensors(second), 8, np.random.default_rng(0))
         return probabilities.mean(0).cpu().numpy()
@@ -234,7 +235,8 @@ class PreferenceRewardLearner:
             teacher = self.panel[name]
             if is_asynchronous(teacher):
                 with teacher.lock:  # type: ignore[attr-defined]  # the labelling server appends from its own thread
-                    data = PreferenceData(*(np.array(getattr(dataset, f)) for f in PreferenceData.__dataclass_fields__))
+                    fields = (getattr(dataset, f, None) for f in PreferenceData.__dataclass_fields__)
+                    data = PreferenceData(*(None if x is None else np.array(x) for x in fields))
             else:
                 data = PreferenceData.from_dataset(dataset)
             results[name] = trainer.fit(data, n_epochs)
@@ -253,8 +255,13 @@ class PreferenceRewardLearner:
         self.vector_reward.set_muted(name, False)
         pending = teacher.unanswered()  # type: ignore[attr-defined]
         if pending:
-            first = SegmentBatch(*(np.stack([q.segments["0"][f] for q in pending]) for f in SEGMENT_FIELDS))
-            second = SegmentBatch(*(np.stack([q.segments["1"][f] for q in pending]) for f in SEGMENT_FIELDS))
+            first, second = (
+                SegmentBatch(
+                    *(np.stack([q.segments[side][f] for q in pending]) for f in SEGMENT_FIELDS),
+                    absorbing=np.stack([q.batch(side).absorbing_mask[0] for q in pending]),
+                )
+                for side in "01"
+            )
             predictions = self.predict_preferences(name, first, second)
             if predictions is not None:
                 teacher.set_predictions({q.query_id: p for q, p in zip(pending, predictions.tolist())})  # type: ignore[attr-defined]

@@ -282,3 +282,19 @@ def test_a_mujoco_observation_puts_the_renderer_env_in_that_state():
     drawn.reset(seed=2)
     state_setter_for(drawn)(drawn.unwrapped, observation)
     np.testing.assert_allclose(drawn.unwrapped._get_obs(), observation, atol=1e-5)
+
+
+def test_the_absorbing_mask_of_an_early_ended_episode_reaches_the_dataset_and_the_page(tmp_path):
+    teacher = HumanTeacher("ann", [0.5, 0.5])
+    teacher.attach(PreferenceDataset.open_or_create(tmp_path / "ann", "ann", 2, 2, H))
+    first, second = segments(1, 0.0), segments(1, 0.1)
+    first.absorbing = np.array([[False] * 4 + [True] * 2])
+    teacher.enqueue(first, second, step=3)
+    client = create_app([teacher]).test_client()
+    assert client.get(f"/api/next?token={teacher.token}").get_json()["query"]["padded"] == [True, False]
+    assert client.post(f"/api/answer?token={teacher.token}", json={"query_id": 0, "label": 1}).status_code == 200
+    stored = PreferenceDataset.open(tmp_path / "ann")
+    assert stored.absorbing0.tolist() == first.absorbing.tolist() and not stored.absorbing1.any()
+    resumed = HumanTeacher("ann", [0.5, 0.5])
+    resumed.attach(stored)
+    assert resumed.query(0).mask("0").tolist() == first.absorbing[0].tolist()

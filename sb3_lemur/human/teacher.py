@@ -19,7 +19,7 @@ from sb3_lemur.scalarization import check_weight
 
 SKIP = "skip"
 ANSWERS = (PREFERS_FIRST, EQUAL, PREFERS_SECOND)
-PADDING_MASK_ATTRIBUTES = ("padding_mask", "padded")  # what segments of episodes that ended early may carry
+PADDING_MASK_ATTRIBUTES = ("absorbing", "padding_mask")  # what segments of episodes that ended early may carry
 
 
 class QueryError(Exception):
@@ -71,8 +71,11 @@ class Query:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def batch(self, side: str) -> SegmentBatch:
-        """The side ``"0"`` or ``"1"`` as a batch of one segment."""
-        return SegmentBatch(*(self.segments[side][f][None] for f in SEGMENT_FIELDS))
+        """The side ``"0"`` or ``"1"`` as a batch of one segment (with its absorbing mask when it has one)."""
+        mask = self.mask(side)
+        return SegmentBatch(
+            *(self.segments[side][f][None] for f in SEGMENT_FIELDS), absorbing=None if mask is None else mask[None]
+        )
 
     def mask(self, side: str) -> np.ndarray | None:
         """(H,) padding mask of a side, or None."""
