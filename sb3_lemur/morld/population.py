@@ -302,20 +302,9 @@ class MORLDPopulation:
         :return: False if a callback asked to stop
         """
         index = self.current_member
-        member = self.members[index]
         start = time.perf_counter()
-        # The shared env is reset for the new member: close the stored episodes so no segment spans the switch.
-        self.storage_of(index).start_new_episodes()
-        member._last_obs = None  # type: ignore[attr-defined]
-        before = member.num_timesteps
-        member.learning_starts = max(0, before + self.learning_starts - self.storage_of(index).size())
-        member.learn(steps, callback=callback, reset_num_timesteps=False, progress_bar=False)
-        collected = member.num_timesteps - before
+        collected = self._collect_and_train(index, steps, callback)
         self.num_timesteps += collected
-        for other_index, other in enumerate(self.members):
-            ready = self.storage_of(other_index).size() >= max(1, self.learning_starts)
-            if other_index != index and self.update_passes > 0 and ready:
-                other.train(gradient_steps=self.update_passes, batch_size=other.batch_size)  # type: ignore[attr-defined]
         self.timings["train_seconds"] += time.perf_counter() - start
         self.evaluate()
         if self.transfer:
@@ -327,6 +316,28 @@ class MORLDPopulation:
             self.iteration += 1
         self.log()
         return collected >= steps
+
+    def _collect_and_train(self, index: int, steps: int, callback: BaseCallback | None) -> int:
+        """The training part of a turn (the engine): member ``index`` collects and trains for ``steps`` env steps, then
+        every other member takes ``update_passes`` gradient steps on the shared buffer.
+
+        :param index: the selected member
+        :param steps: environment steps
+        :param callback: SB3 callback for the member's ``learn``
+        :return: environment steps collected
+        """
+        member = self.members[index]
+        # The shared env is reset for the new member: close the stored episodes so no segment spans the switch.
+        self.storage_of(index).start_new_episodes()
+        member._last_obs = None  # type: ignore[attr-defined]
+        before = member.num_timesteps
+        member.learning_starts = max(0, before + self.learning_starts - self.storage_of(index).size())
+        member.learn(steps, callback=callback, reset_num_timesteps=False, progress_bar=False)
+        for other_index, other in enumerate(self.members):
+            ready = self.storage_of(other_index).size() >= max(1, self.learning_starts)
+            if other_index != index and self.update_passes > 0 and ready:
+                other.train(gradient_steps=self.update_passes, batch_size=other.batch_size)  # type: ignore[attr-defined]
+        return member.num_timesteps - before
 
     def _single_learner_turn(self, learner: BaseAlgorithm, steps: int, callback: BaseCallback | None = None) -> bool:
         """A turn of a population that is one learner (Envelope's network, FPbRL's PPO): it collects and trains for

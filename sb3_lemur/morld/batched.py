@@ -1,0 +1,237 @@
+"""BatchedMORLDPopulation: MORL/D whose members all act at once, one env each, and learn in one fused update."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_lemur.buffers import RelabelingReplayBuffer
+from sb3_lemur.morld.population import MORLDPopulation
+from sb3_lemur.morld.stacked import CONTINUOUS_ONLY_MESSAGE, StackedBatch, StackedSAC
+from sb3_lemur.preferences.segments import chronological_positions
+from sb3_lemur.reward_models.base import TransitionReward
+from sb3_lemur.scalarization import scalarize
+
+ENGINES = ("sequential", "batched")
+# Member options (make_member / SAC keyword arguments) whose effect the fused update reproduces.
+BATCHED_MEMBER_OPTIONS = {
+    "learning_rate", "critic_learning_rate", "batch_size", "gamma", "tau", "learning_starts", "train_freq",
+    "gradient_steps", "target_entropy_scale", "target_entropy", "ent_coef", "policy_kwargs", "device", "seed", "verbose",
+    "buffer_size", "policy", "replay_buffer_class", "replay_buffer_kwargs", "stats_window_size", "tensorboard_log",
+}  # fmt: skip
+
+
+def check_batched_engine(action_space: spaces.Space, member_kwargs: dict[str, Any]) -> None:
+    """Stop a batched run before any work if its members cannot be batched: one line naming the key.
+
+    :param action_space: the env's action space
+    :param member_kwargs: the keyword arguments every member gets (``make_member``'s)
+    :raises ValueError: for Discrete actions or a member option the fused update does not reproduce
+    """
+    if not isinstance(action_space, spaces.Box):
+        raise ValueError(CONTINUOUS_ONLY_MESSAGE.format(space=action_space))
+    for key in member_kwargs:
+        if key not in BATCHED_MEMBER_OPTIONS:
+            raise ValueError(f"member.{key} is not supported by population.engine: batched (use population.engine: sequential)")
+    train_freq = member_kwargs.get("train_freq", 1)
+    if not isinstance(train_freq, int) and not (isinstance(train_freq, tuple | list) and str(train_freq[1]) == "step"):
+        raise ValueError(f"member.train_freq {train_freq!r}: population.engine: batched counts it in steps (an int)")
+
+
+def regroup_columns(storage: RelabelingReplayBuffer, n_columns: int) -> RelabelingReplayBuffer:
+    """The same transitions spread over ``n_columns`` env columns (one per member's env), total capacity kept.
+
+    Each new column holds one contiguous stretch of the old chronological order, so episode ids keep growing along
+    every column and a segment is still one stretch of one episode. The oldest ``size mod n_columns`` transitions are
+    dropped. Every array laid out ``(buffer_size, n_envs, ...)`` is regrouped, whatever its name.
+
+    :param storage: a buffer (typically the pre-training explorer's, one column)
+    :param n_columns: the new number of columns
+    :return: a new buffer object sharing the reward function and settings, not the arrays
+    """
+    old_size, old_columns = storage.buffer_size, storage.n_envs
+    capacity = max((old_size * old_columns) // n_columns, 1)
+    positions = chronological_positions(storage)
+    n_total = len(positions) * old_columns
+    length = min(n_total // n_columns, capacity)
+    drop = n_total - length * n_columns
+    regrouped = object.__new__(type(storage))
+    regrouped.__dict__.update(storage.__dict__)
+    for name, array in vars(storage).items():
+        if not isinstance(array, np.ndarray) or array.shape[:2] != (old_size, old_columns):
+            continue
+        # Chronological, column after column: (old_columns * n_stored, ...).
+        sequence = array[positions].swapaxes(0, 1).reshape((n_total,) + array.shape[2:])
+        sequence = sequence[drop:].reshape((n_columns, length) + array.shape[2:]).swapaxes(0, 1)
+        new = np.zeros((capacity, n_columns) + array.shape[2:], dtype=array.dtype)
+        if name == "cache_versions":
+            new.fill(-1)
+        new[:length] = sequence
+        setattr(regrouped, name, new)
+    regrouped.buffer_size = capacity
+    regrouped.n_envs = n_columns
+    regrouped.full = length == capacity
+    regrouped.pos = 0 if regrouped.full else length
+    regrouped._current_episode = np.zeros(n_columns, dtype=np.int64)
+    regrouped.start_new_episodes()
+    return regrouped
+
+
+def sample_members(
+    storage: RelabelingReplayBuffer, weights: np.ndarray, batch_size: int, shared: bool = False
+) -> StackedBatch:
+    """Minibatches of N members from one storage, relabelled once and scalarised with each member's weight.
+
+    Per member (``shared=False``) the indices are drawn exactly as N calls of ``sample()`` would draw them (SB3's
+    global numpy generator, member after member), then gathered and relabelled in one go.
+
+    :param storage: the shared buffer
+    :param weights: (N, m) member weights
+    :param batch_size: B
+    :param shared: one index set for all members (their rewards still differ)
+    """
+    n = len(weights)
+    upper = storage.buffer_size if storage.full else storage.pos
+    draws = 1 if shared else n
+    rows = np.empty((draws, batch_size), dtype=np.int64)
+    cols = np.empty((draws, batch_size), dtype=np.int64)
+    for i in range(draws):
+        rows[i] = np.random.randint(0, upper, size=batch_size)  # noqa: NPY002  (as SB3's sample())
+        cols[i] = np.random.randint(0, high=storage.n_envs, size=(batch_size,))  # noqa: NPY002
+    flat_rows, flat_cols = rows.reshape(-1), cols.reshape(-1)
+    reward_function: TransitionReward | None = storage.reward_function
+    weight_tensor = th.as_tensor(weights, dtype=th.float32, device=storage.device)
+    if reward_function is not None and reward_function.depends_on_weight and storage.relabel:
+        vectors = [storage.vector_rewards(rows[i % draws], cols[i % draws], weights[i]) for i in range(n)]
+        vector = th.stack(vectors)
+    else:
+        vector = storage.vector_rewards(flat_rows, flat_cols).reshape(draws, batch_size, -1).expand(n, -1, -1)
+    if storage.scalarization == "ws":
+        rewards = (vector * weight_tensor[:, None, :]).sum(dim=-1)
+    else:
+        rewards = th.stack([scalarize(vector[i], weight_tensor[i], storage.scalarization) for i in range(n)])
+    dones = storage.dones[flat_rows, flat_cols] * (1 - storage.timeouts[flat_rows, flat_cols])
+
+    def gather(array: np.ndarray) -> th.Tensor:
+        return storage.to_torch(array[flat_rows, flat_cols].reshape(draws, batch_size, -1))
+
+    return StackedBatch(
+        observations=gather(storage.observations),
+        actions=gather(storage.actions),
+        next_observations=gather(storage.next_observations),
+        rewards=rewards.to(th.float32),
+        dones=storage.to_torch(dones.reshape(draws, batch_size)).to(th.float32),
+    )
+
+
+class BatchedMORLDPopulation(MORLDPopulation):
+    """MORL/D with ``population.engine: batched``: every member acts in its own env and all learn in one fused update.
+
+    Everything but the training part of a turn is :class:`MORLDPopulation`'s (evaluation, archive, transfer, PSA,
+    logging, save / load). In a turn of ``steps`` env steps (over all members), each of ``ceil(steps / N)`` iterations
+    steps env i with member i's stochastic action (all actors in one forward pass), adds the N transitions to the one
+    shared relabelling buffer (column i = member i's env), and then, every ``train_freq`` iterations, makes
+    ``gradient_steps`` fused updates of all members (:class:`StackedSAC`), each on its own minibatch scalarised with its
+    own weight. So each member takes one gradient step per own env step, as one SB3 SAC does, and the population as
+    many as the sequential engine (which adds only ``update_passes`` for the waiting members; that option does not
+    apply here). The stacked state is pulled from the members at the start of a turn and pushed back at its end, so
+    the members remain ordinary SB3 ``SAC`` objects for ``predict``, evaluation, transfer, the archive and zips.
+
+    :param env: a VecEnv with one env per member (``num_envs == pop_size``)
+    :param reward_function: as :class:`MORLDPopulation`
+    :param eval_env: as :class:`MORLDPopulation`
+    :param storage: a buffer to share; regrouped into ``pop_size`` columns if it has another number
+    :param shared_minibatch: one index set for all members per gradient step instead of one each
+    :param kwargs: the other :class:`MORLDPopulation` arguments
+    """
+
+    def __init__(
+        self,
+        env: VecEnv,
+        reward_function: TransitionReward,
+        eval_env: Any,
+        storage: RelabelingReplayBuffer | None = None,
+        shared_minibatch: bool = False,
+        **kwargs: Any,
+    ):
+        pop_size = int(kwargs.get("pop_size", 6))
+        if not isinstance(env.action_space, spaces.Box):
+            raise ValueError(CONTINUOUS_ONLY_MESSAGE.format(space=env.action_space))
+        if env.num_envs != pop_size:
+            raise ValueError(
+                f"population.engine: batched needs one env per member: the VecEnv has {env.num_envs} envs, pop_size is {pop_size}"
+            )
+        if not kwargs.get("shared_buffer", True):
+            raise ValueError("population.shared_buffer: false needs population.engine: sequential")
+        check_batched_engine(env.action_space, kwargs.get("member_kwargs") or {})
+        if storage is not None and storage.n_envs != pop_size:
+            storage = regroup_columns(storage, pop_size)
+        super().__init__(env, reward_function, eval_env, storage=storage, **kwargs)
+        self.shared_minibatch = shared_minibatch
+        self.stacked = StackedSAC(self.members)  # type: ignore[arg-type]
+        self._last_obs: np.ndarray | None = None
+        self._iterations = 0
+
+    def _collect_and_train(self, index: int, steps: int, callback: BaseCallback | None) -> int:
+        """All members collect ``ceil(steps / N)`` env steps each and learn in fused updates.
+
+        :param index: unused (no member is selected)
+        :param steps: env steps over all members
+        :param callback: SB3 callback, called once per iteration (N env steps); its model is member 0
+        :return: env steps collected
+        """
+        n, storage, env = self.pop_size, self.storage, self.env
+        first = self.members[0]
+        train_freq = first.train_freq.frequency  # type: ignore[attr-defined]
+        gradient_steps = first.gradient_steps if first.gradient_steps >= 0 else train_freq  # type: ignore[attr-defined]
+        batch_size = first.batch_size  # type: ignore[attr-defined]
+        low, high = env.action_space.low, env.action_space.high  # type: ignore[attr-defined]
+        self.stacked.members = self.members  # load_members may have replaced them
+        self.stacked.pull()
+        if callback is not None:
+            callback.init_callback(first)
+            callback.on_training_start(locals(), globals())
+        if self._last_obs is None:
+            self._last_obs = env.reset()  # type: ignore[assignment]
+            storage.start_new_episodes()
+        iterations = math.ceil(steps / n)
+        updates = 0
+        stopped = False
+        for done_iterations in range(1, iterations + 1):
+            if storage.size() * storage.n_envs < self.learning_starts:
+                buffer_actions = np.stack([2.0 * (m.action_space.sample() - low) / (high - low) - 1.0 for m in self.members])
+            else:
+                buffer_actions = self.stacked.act(self._last_obs)  # type: ignore[arg-type]
+            new_obs, rewards, dones, infos = env.step(low + 0.5 * (buffer_actions + 1.0) * (high - low))
+            next_obs = np.array(new_obs, copy=True)
+            for i, done in enumerate(dones):
+                if done and infos[i].get("terminal_observation") is not None:
+                    next_obs[i] = infos[i]["terminal_observation"]
+            storage.add(self._last_obs, next_obs, buffer_actions, rewards, dones, infos)  # type: ignore[arg-type]
+            self._last_obs = new_obs  # type: ignore[assignment]
+            for member in self.members:
+                member.num_timesteps += 1
+            self._iterations += 1
+            if callback is not None:
+                callback.update_locals(locals())
+                if not callback.on_step():
+                    stopped = True
+            ready = storage.size() * storage.n_envs > self.learning_starts  # as SB3: after learning_starts transitions
+            if ready and self._iterations % train_freq == 0:
+                for _ in range(gradient_steps):
+                    self.stacked.train_step(sample_members(storage, self.weights, batch_size, self.shared_minibatch))
+                    updates += 1
+            if stopped:
+                break
+        self.stacked.push()
+        for member in self.members:
+            member._n_updates += updates  # type: ignore[attr-defined]
+        if callback is not None:
+            callback.on_training_end()
+        return done_iterations * n
