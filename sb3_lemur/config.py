@@ -71,6 +71,7 @@ class PopulationConfig:
     shared_buffer: bool = True
     relabel: bool = True
     scalarization: str = "ws"
+    engine: str = "sequential"  # or "batched": all members act at once and learn in one fused update (README)
 
 
 @dataclass
@@ -260,6 +261,10 @@ def _validate(config: LemurConfig, where: str) -> None:
         raise ConfigError(f"{where}: population.weight_adaptation must be 'psa' or null")
     if config.population.scalarization not in ("ws", "tchebycheff"):
         raise ConfigError(f"{where}: population.scalarization must be 'ws' or 'tchebycheff'")
+    if config.population.engine not in ("sequential", "batched"):
+        raise ConfigError(f"{where}: population.engine {config.population.engine!r} is unknown: use 'sequential' or 'batched'")
+    if config.population.engine == "batched" and not config.population.shared_buffer:
+        raise ConfigError(f"{where}: population.shared_buffer: false needs population.engine: sequential")
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:

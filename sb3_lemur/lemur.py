@@ -24,6 +24,7 @@ from sb3_lemur.exploration import make_explorer, pretrain
 from sb3_lemur.human.settings import HumanConfig
 from sb3_lemur.human.teacher import HumanTeacher
 from sb3_lemur.metrics.alignment import reward_alignment
+from sb3_lemur.morld.batched import BatchedMORLDPopulation, check_batched_engine
 from sb3_lemur.morld.evaluation import learned_rewards
 from sb3_lemur.morld.members import check_sac_action_space
 from sb3_lemur.morld.population import MORLDPopulation, PopulationProgress
@@ -176,6 +177,11 @@ class LEMUR:
         self.reward: Any
         self.learner, self.reward = self._make_reward_source(panel)
         self.population: MORLDPopulation | None = None
+        if config.population.engine == "batched":
+            try:
+                check_batched_engine(self.env.action_space, self._member_kwargs())
+            except ValueError as error:
+                raise ConfigError(f"{env_id}: {error}") from None
 
     # ------------------------------------------------------------------ hooks of the baselines built on this pipeline
     def _make_reward_source(self, panel: TeacherPanel) -> tuple[PreferenceRewardLearner | None, Any]:
@@ -426,8 +432,13 @@ class LEMUR:
             if config.ref_point is None
             else [config.ref_point[[t.name for t in config.teachers].index(n)] for n in self.active]
         )
-        population = MORLDPopulation(
-            self.env, self.reward, self.eval_env, pop_size=1 if single else pop.pop_size, storage=self.buffer,
+        population_class, env = MORLDPopulation, self.env
+        if pop.engine == "batched":
+            # One env per member, seeded from the run seed (member i's env: seed + 1000 + i).
+            population_class = BatchedMORLDPopulation
+            env = make_vec_env(self.env_id, 1 if single else pop.pop_size, seed=self.seed + 1000, env_kwargs=config.env_kwargs)
+        population = population_class(
+            env, self.reward, self.eval_env, pop_size=1 if single else pop.pop_size, storage=self.buffer,
             exchange_every=pop.exchange_every, update_passes=pop.update_passes, neighborhood_size=pop.neighborhood_size,
             weight_adaptation=None if single else pop.weight_adaptation, delta=pop.delta,
             transfer=pop.transfer and not single, shared_buffer=pop.shared_buffer,
@@ -438,6 +449,7 @@ class LEMUR:
             verbose=self.verbose,
         )  # fmt: skip
         population.on_log = self._log_extras
+        self.buffer = population.storage  # the batched engine regroups it into one column per member
         self.buffer._weight = None  # the explorer's 1-dim weight; members sample through their own views
         return population
 

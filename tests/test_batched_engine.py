@@ -20,7 +20,9 @@ from sb3_lemur.reward_models import GroundTruthTeacherReward
 
 ENV_ID = "mo-two-goal-point-v0"
 TEACHERS = np.array([[0.8, 0.2], [0.2, 0.8]])
-TINY = dict(batch_size=32, policy_kwargs=dict(net_arch=[16, 16]))  # B * action_dim: a multiple of 16, so torch draws normals in the same blocks
+TINY = dict(
+    batch_size=32, policy_kwargs=dict(net_arch=[16, 16])
+)  # B * action_dim: a multiple of 16, so torch draws normals in the same blocks
 
 
 @pytest.fixture(autouse=True)
@@ -66,8 +68,6 @@ def assert_same_state(fused: SAC, reference: SAC, atol: float = 1e-5) -> None:
             state_a, state_b = opt_a.state[p_a], opt_b.state[p_b]
             assert float(state_a["step"]) == float(state_b["step"])
             assert th.allclose(state_a["exp_avg"], state_b["exp_avg"], atol=1e-6)
-
-
 
 
 @pytest.mark.parametrize("critic_learning_rate", [None, 1e-4])
@@ -140,8 +140,9 @@ def test_unsupported_members_are_refused_in_one_line() -> None:
         StackedSAC(members(storage, weights, use_sde=True))
     with pytest.raises(ValueError, match="target_update_interval"):
         StackedSAC(members(storage, weights, target_update_interval=2))
-    from sb3_lemur.morld.batched import check_batched_engine
     from gymnasium import spaces
+
+    from sb3_lemur.morld.batched import check_batched_engine
 
     with pytest.raises(ValueError, match="continuous actions only"):
         check_batched_engine(spaces.Discrete(3), {})
@@ -195,4 +196,38 @@ def test_batched_population_turns_count_env_steps_over_members(tmp_path) -> None
 
 def test_batched_population_needs_one_env_per_member() -> None:
     with pytest.raises(ValueError, match="one env per member"):
-        BatchedMORLDPopulation(make_vec_env(ENV_ID, 1, seed=0), GroundTruthTeacherReward(TEACHERS), make_mo_env(ENV_ID), pop_size=2)
+        BatchedMORLDPopulation(
+            make_vec_env(ENV_ID, 1, seed=0), GroundTruthTeacherReward(TEACHERS), make_mo_env(ENV_ID), pop_size=2
+        )
+
+
+def test_lemur_with_the_batched_engine_checkpoints_and_resumes(tmp_path) -> None:
+    from sb3_lemur.config import load_zoo_config
+    from sb3_lemur.lemur import LEMUR
+
+    overrides = ["n_timesteps:1200", "explorer_steps:400", "population.exchange_every:300", "population.pop_size:3",
+                 "population.engine:batched", "queries_per_session:30", "total_queries:60", "feedback_interval:600",
+                 "checkpoint_freq:300", "member.batch_size:32", "member.net_arch:[16, 16]"]  # fmt: skip
+    config = load_zoo_config("lemur", ENV_ID, overrides=overrides)
+    lemur = LEMUR(ENV_ID, config, tmp_path / "run", seed=0, verbose=0)
+    lemur.learn(600)
+    assert isinstance(lemur.population, BatchedMORLDPopulation)
+    assert lemur.buffer is lemur.population.storage and lemur.buffer.n_envs == 3  # the explorer's buffer, regrouped
+    assert lemur.buffer.size() * 3 >= 400 + 600 - 3
+    resumed = LEMUR.load(tmp_path / "run", verbose=0)
+    assert resumed.num_timesteps == 600 and resumed.buffer.n_envs == 3
+    resumed.learn()
+    assert resumed.num_timesteps == 1200 and len(resumed.results()["front"]) == 3
+    checkpoint = LEMUR.checkpoint_dir(tmp_path / "run") / "population"
+    member = SAC.load(checkpoint / "member_0.zip")
+    action, _ = member.predict(np.zeros(2, dtype=np.float32), deterministic=True)
+    assert action.shape == (2,) and member.num_timesteps == 400  # its own steps: 1200 / 3
+
+
+def test_batched_engine_config_errors() -> None:
+    from sb3_lemur.config import ConfigError, load_zoo_config
+
+    with pytest.raises(ConfigError, match="population.engine 'fused' is unknown"):
+        load_zoo_config("lemur", ENV_ID, overrides=["population.engine:fused"])
+    with pytest.raises(ConfigError, match="shared_buffer: false needs population.engine: sequential"):
+        load_zoo_config("lemur", ENV_ID, overrides=["population.engine:batched", "population.shared_buffer:false"])

@@ -38,7 +38,9 @@ def check_batched_engine(action_space: spaces.Space, member_kwargs: dict[str, An
         raise ValueError(CONTINUOUS_ONLY_MESSAGE.format(space=action_space))
     for key in member_kwargs:
         if key not in BATCHED_MEMBER_OPTIONS:
-            raise ValueError(f"member.{key} is not supported by population.engine: batched (use population.engine: sequential)")
+            raise ValueError(
+                f"member.{key} is not supported by population.engine: batched (use population.engine: sequential)"
+            )
     train_freq = member_kwargs.get("train_freq", 1)
     if not isinstance(train_freq, int) and not (isinstance(train_freq, tuple | list) and str(train_freq[1]) == "step"):
         raise ValueError(f"member.train_freq {train_freq!r}: population.engine: batched counts it in steps (an int)")

@@ -71,7 +71,9 @@ def check_member(member: Any) -> None:
         if name in sac_options or name in SUPPORTED_SUBCLASS_OPTIONS.get(type(member), set()) or name in ("args", "kwargs"):
             continue
         if getattr(member, name, parameter.default) != parameter.default:
-            raise ValueError(f"member.{name} is not supported by population.engine: batched (use population.engine: sequential)")
+            raise ValueError(
+                f"member.{name} is not supported by population.engine: batched (use population.engine: sequential)"
+            )
     if not isinstance(member.observation_space, spaces.Box):
         raise ValueError(f"population.engine: batched needs a Box observation space, got {member.observation_space}")
     if member.use_sde:
@@ -89,7 +91,9 @@ def check_member(member: Any) -> None:
     for name in ("actor", "critic"):
         network = getattr(member, name)
         if not isinstance(network.features_extractor, FlattenExtractor):
-            raise ValueError(f"population.engine: batched needs SB3's FlattenExtractor, the {name} has {network.features_extractor}")
+            raise ValueError(
+                f"population.engine: batched needs SB3's FlattenExtractor, the {name} has {network.features_extractor}"
+            )
         optimizer = network.optimizer
         group = optimizer.param_groups[0]
         if type(optimizer) is not th.optim.Adam or group["weight_decay"] or group["amsgrad"] or group["maximize"]:
@@ -277,11 +281,7 @@ class StackedSAC:
     def _slots(self, stack: _Stack, index: int) -> list[tuple[int, int, nn.Parameter]]:
         """Member ``index``'s parameters behind a stack, as (stacked row g, tensor k, parameter)."""
         pieces = len(stack.sources) // self.n
-        return [
-            (g, k, param)
-            for g in range(index * pieces, (index + 1) * pieces)
-            for k, param in enumerate(stack.sources[g])
-        ]
+        return [(g, k, param) for g in range(index * pieces, (index + 1) * pieces) for k, param in enumerate(stack.sources[g])]
 
     def _pull_optimizer(self, stack: _Stack, optimizer: StackedAdam, sources: list[th.optim.Adam]) -> None:
         with th.no_grad():
