@@ -121,7 +121,7 @@ def sample_members(
     dones = storage.dones[flat_rows, flat_cols] * (1 - storage.timeouts[flat_rows, flat_cols])
 
     def gather(array: np.ndarray) -> th.Tensor:
-        return storage.to_torch(array[flat_rows, flat_cols].reshape(draws, batch_size, -1))
+        return storage.to_torch(array[flat_rows, flat_cols].reshape(draws, batch_size, -1)).float()  # as preprocess_obs
 
     return StackedBatch(
         observations=gather(storage.observations),
