@@ -7,9 +7,9 @@ learned, cached rewards (two randomly initialised weight-conditioned teacher mod
 not what they learned) over a buffer pre-filled with random transitions. One measurement is one turn of ``--steps``
 env steps (over all members) for a population, ``learn(--steps)`` for the plain SAC; the sides alternate, the median
 of ``--repeats`` is reported, evaluation is excluded (``timings["train_seconds"]``). The sequential engine's
-``update_passes`` is scaled to the turn length (the shipped configs give 10 per 10,000-step turn). ``batched_shared_per_s`` is the
-batched engine drawing one index set for all members per gradient step instead of one each. The last line is one
-JSON object; ``ratio`` = batched / sequential, ``ratio_vs_sac`` = batched / plain SAC.
+``update_passes`` is scaled to the turn length (the shipped configs give 10 per 10,000-step turn).
+``batched_shared_per_s`` is the batched engine drawing one index set for all members per gradient step instead of
+one each. The last line is one JSON object; ``ratio`` = batched / sequential, ``ratio_vs_sac`` = batched / plain SAC.
 """
 
 from __future__ import annotations

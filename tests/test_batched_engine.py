@@ -98,7 +98,7 @@ def test_each_member_of_a_fused_update_equals_its_own_sb3_update() -> None:
     stacked.train_step(sample_members(storage, weights, 32))
     stacked.push()
     action_dim = 2
-    for i, weight in enumerate(weights):
+    for i in range(len(weights)):
         reference = members(storage, weights, ent_coef="auto_0.3")[i]
         set_random_seed(7)
         for _ in range(i):  # the indices drawn for the members before i

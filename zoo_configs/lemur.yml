@@ -34,6 +34,7 @@ default: &default
     shared_buffer: true
     relabel: true
     scalarization: ws
+    engine: sequential              # or batched: all members act at once and learn in one fused update (README)
   member:
     learning_rate: !!float 3e-4
     critic_learning_rate: !!float 3e-4

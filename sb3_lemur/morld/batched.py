@@ -86,7 +86,11 @@ def regroup_columns(storage: RelabelingReplayBuffer, n_columns: int) -> Relabeli
 
 
 def sample_members(
-    storage: RelabelingReplayBuffer, weights: np.ndarray, batch_size: int, shared: bool = False
+    storage: RelabelingReplayBuffer,
+    weights: np.ndarray,
+    batch_size: int,
+    shared: bool = False,
+    device: th.device | str | None = None,
 ) -> StackedBatch:
     """Minibatches of N members from one storage, relabelled once and scalarised with each member's weight.
 
@@ -97,6 +101,7 @@ def sample_members(
     :param weights: (N, m) member weights
     :param batch_size: B
     :param shared: one index set for all members (their rewards still differ)
+    :param device: where the members learn (default: the buffer's device)
     """
     n = len(weights)
     upper = storage.buffer_size if storage.full else storage.pos
@@ -123,12 +128,13 @@ def sample_members(
     def gather(array: np.ndarray) -> th.Tensor:
         return storage.to_torch(array[flat_rows, flat_cols].reshape(draws, batch_size, -1)).float()  # as preprocess_obs
 
+    device = storage.device if device is None else device
     return StackedBatch(
-        observations=gather(storage.observations),
-        actions=gather(storage.actions),
-        next_observations=gather(storage.next_observations),
-        rewards=rewards.to(th.float32),
-        dones=storage.to_torch(dones.reshape(draws, batch_size)).to(th.float32),
+        observations=gather(storage.observations).to(device),
+        actions=gather(storage.actions).to(device),
+        next_observations=gather(storage.next_observations).to(device),
+        rewards=rewards.to(device, th.float32),
+        dones=storage.to_torch(dones.reshape(draws, batch_size)).to(device, th.float32),
     )
 
 
@@ -167,7 +173,7 @@ class BatchedMORLDPopulation(MORLDPopulation):
             raise ValueError(CONTINUOUS_ONLY_MESSAGE.format(space=env.action_space))
         if env.num_envs != pop_size:
             raise ValueError(
-                f"population.engine: batched needs one env per member: the VecEnv has {env.num_envs} envs, pop_size is {pop_size}"
+                f"population.engine: batched needs one env per member: got {env.num_envs} envs for pop_size {pop_size}"
             )
         if not kwargs.get("shared_buffer", True):
             raise ValueError("population.shared_buffer: false needs population.engine: sequential")
@@ -203,9 +209,10 @@ class BatchedMORLDPopulation(MORLDPopulation):
             self._last_obs = env.reset()  # type: ignore[assignment]
             storage.start_new_episodes()
         iterations = math.ceil(steps / n)
-        updates = 0
+        updates = done_iterations = 0
         stopped = False
-        for done_iterations in range(1, iterations + 1):
+        while done_iterations < iterations and not stopped:
+            done_iterations += 1
             if storage.size() * storage.n_envs < self.learning_starts:
                 buffer_actions = np.stack([2.0 * (m.action_space.sample() - low) / (high - low) - 1.0 for m in self.members])
             else:
@@ -227,10 +234,9 @@ class BatchedMORLDPopulation(MORLDPopulation):
             ready = storage.size() * storage.n_envs > self.learning_starts  # as SB3: after learning_starts transitions
             if ready and self._iterations % train_freq == 0:
                 for _ in range(gradient_steps):
-                    self.stacked.train_step(sample_members(storage, self.weights, batch_size, self.shared_minibatch))
+                    batch = sample_members(storage, self.weights, batch_size, self.shared_minibatch, self.stacked.device)
+                    self.stacked.train_step(batch)
                     updates += 1
-            if stopped:
-                break
         self.stacked.push()
         for member in self.members:
             member._n_updates += updates  # type: ignore[attr-defined]
