@@ -11,6 +11,7 @@ import numpy as np
 import yaml
 
 from sb3_lemur.baselines.settings import EnvelopeConfig, FPbRLConfig, MORALConfig, PPOConfig
+from sb3_lemur.human.settings import HumanConfig
 from sb3_lemur.reward_models.config import RewardModelConfig
 from sb3_lemur.scalarization import check_weight
 
@@ -33,21 +34,27 @@ class TeacherConfig:
     """One teacher.
 
     :param name: unique name (names its dataset, model and log keys)
-    :param weights: ground-truth weights of a scripted teacher over the native objectives (its anchor)
+    :param weights: ground-truth weights of a scripted teacher over the native objectives (its anchor); for a human
+        teacher, the declared anchor (default: the centre of the simplex)
     :param preset: B-Pref preset (oracle, stoc, mistake, skip, myopic, equal)
     :param eps: mistake probability, overrides the preset's
     :param start_step: env step (of the MORL stage) at which the teacher joins; 0 = from the start
     :param schedule: ``[[step, weights], ...]`` later changes of the ground-truth weights (non-stationary teacher)
     :param scale: typical |segment utility| for the skip / equal thresholds of the presets
+    :param kind: ``scripted`` (answers from the ground-truth reward) or ``human`` (a person, on the labelling page)
     """
 
     name: str
-    weights: list[float]
+    weights: list[float] | None = None
     preset: str = "oracle"
     eps: float | None = None
     start_step: int = 0
     schedule: list[list[Any]] = field(default_factory=list)
     scale: float = 1.0
+    kind: str = "scripted"
+
+
+TEACHER_KINDS = ("scripted", "human")
 
 
 @dataclass
@@ -64,6 +71,7 @@ class PopulationConfig:
     shared_buffer: bool = True
     relabel: bool = True
     scalarization: str = "ws"
+    engine: str = "sequential"  # or "batched": all members act at once and learn in one fused update (README)
 
 
 @dataclass
@@ -112,6 +120,9 @@ class LemurConfig:
     :param explorer_steps: pre-training steps (0 disables pre-training: the ablation)
     :param buffer_size: shared replay buffer capacity
     :param segment_length: H
+    :param pad_terminations: segments may end in termination, padded with the absorbing state (teachers see falls); False
+        keeps only segments of H real steps inside one episode (the earlier behaviour; with ``reward_model.absorbing:
+        false`` it is exactly the earlier pipeline)
     :param queries_per_session: M, queries per teacher per feedback session
     :param total_queries: query budget per teacher (sessions stop when it is spent)
     :param feedback_interval: MORL steps between feedback sessions (a session starts at the first member-turn boundary
@@ -135,6 +146,7 @@ class LemurConfig:
     explorer_steps: int = 100_000
     buffer_size: int = 1_000_000
     segment_length: int = 50
+    pad_terminations: bool = True
     queries_per_session: int = 300
     total_queries: int = 5_200
     feedback_interval: int = 50_000
@@ -155,6 +167,7 @@ class LemurConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     fpbrl: FPbRLConfig = field(default_factory=FPbRLConfig)
     moral: MORALConfig = field(default_factory=MORALConfig)
+    human: HumanConfig = field(default_factory=HumanConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (what ``config.yml`` holds)."""
@@ -170,6 +183,7 @@ _SECTIONS = {
     "ppo": PPOConfig,
     "fpbrl": FPbRLConfig,
     "moral": MORALConfig,
+    "human": HumanConfig,
 }
 _INT_KEYS = {"n_timesteps", "explorer_steps", "buffer_size", "feedback_interval", "checkpoint_freq", "total_queries"}
 
@@ -206,6 +220,10 @@ def parse_config(values: dict[str, Any], where: str = "config") -> LemurConfig:
     for name, cls in _SECTIONS.items():
         values[name] = _build(cls, values.get(name, {}) or {}, f"{where} [{name}]")
     teachers = values.get("teachers") or []
+    if teachers == "human":  # ``-params teachers:human``: one person labels, at the centre of the simplex
+        teachers = values["teachers"] = [{"name": "human", "kind": "human"}]
+        if len(values.get("ref_point") or []) != 1:
+            values["ref_point"] = None  # the env block's reference point was one entry per replaced teacher
     if not isinstance(teachers, list) or not teachers:
         raise ConfigError(f"{where}: 'teachers' must be a non-empty list of {{name, weights}} entries")
     values["teachers"] = [_build(TeacherConfig, t, f"{where} [teachers[{i}]]") for i, t in enumerate(teachers)]
@@ -218,10 +236,19 @@ def _validate(config: LemurConfig, where: str) -> None:
     names = [t.name for t in config.teachers]
     if len(set(names)) != len(names):
         raise ConfigError(f"{where}: teacher names must be unique, got {names}")
-    dims = {len(t.weights) for t in config.teachers}
-    if len(dims) != 1:
+    for teacher in config.teachers:
+        if teacher.kind not in TEACHER_KINDS:
+            raise ConfigError(f"{where}: teacher {teacher.name!r} has kind {teacher.kind!r}: use 'scripted' or 'human'")
+        if teacher.kind == "scripted" and teacher.weights is None:
+            raise ConfigError(f"{where}: scripted teacher {teacher.name!r} needs weights (one per native objective)")
+        if teacher.kind == "human" and teacher.schedule:
+            raise ConfigError(f"{where}: human teacher {teacher.name!r} cannot have a schedule: remove it")
+    dims = {len(t.weights) for t in config.teachers if t.weights is not None}
+    if len(dims) > 1:
         raise ConfigError(f"{where}: every teacher needs the same number of weights (one per native objective), got {dims}")
     for teacher in config.teachers:
+        if teacher.weights is None:
+            continue
         try:
             check_weight(teacher.weights, None, name=f"teacher {teacher.name!r} weights")
             for entry in teacher.schedule:
@@ -243,6 +270,10 @@ def _validate(config: LemurConfig, where: str) -> None:
         raise ConfigError(f"{where}: population.weight_adaptation must be 'psa' or null")
     if config.population.scalarization not in ("ws", "tchebycheff"):
         raise ConfigError(f"{where}: population.scalarization must be 'ws' or 'tchebycheff'")
+    if config.population.engine not in ("sequential", "batched"):
+        raise ConfigError(f"{where}: population.engine {config.population.engine!r} is unknown: use 'sequential' or 'batched'")
+    if config.population.engine == "batched" and not config.population.shared_buffer:
+        raise ConfigError(f"{where}: population.shared_buffer: false needs population.engine: sequential")
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:

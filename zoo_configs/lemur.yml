@@ -34,6 +34,7 @@ default: &default
     shared_buffer: true
     relabel: true
     scalarization: ws
+    engine: sequential              # or batched: all members act at once and learn in one fused update (README)
   # Not the paper's table (lr 3e-4 / Q lr 3e-4, batch 1024, target entropy scale 0.3): at the budgets that fit on a
   # CPU those members do not learn to run on MO-HalfCheetah, while these match morl-baselines' MO-SAC per env step
   # (bench/sample_efficiency.py, README "Sample efficiency"). The paper's values: -conf zoo_configs/paper/lemur.yml.
