@@ -70,11 +70,12 @@ def assert_same_state(fused: SAC, reference: SAC, atol: float = 1e-5) -> None:
             assert th.allclose(state_a["exp_avg"], state_b["exp_avg"], atol=1e-6)
 
 
-@pytest.mark.parametrize("critic_learning_rate", [None, 1e-4])
-def test_one_member_fused_update_equals_sb3_train(critic_learning_rate) -> None:
+@pytest.mark.parametrize(
+    "kwargs", [{}, dict(critic_learning_rate=1e-4), dict(critic_learning_rate=1e-3, ent_coef_learning_rate=2e-3)]
+)
+def test_one_member_fused_update_equals_sb3_train(kwargs) -> None:
     storage = filled_storage()
     weight = np.array([[0.3, 0.7]], dtype=np.float32)
-    kwargs = {} if critic_learning_rate is None else dict(critic_learning_rate=critic_learning_rate)
     (reference,) = members(storage, weight, **kwargs)
     (fused,) = members(storage, weight, **kwargs)
     assert_same_state(fused, reference, atol=0.0)  # same seed, same initial networks

@@ -24,7 +24,11 @@ BATCHED_MEMBER_OPTIONS = {
     "learning_rate", "critic_learning_rate", "batch_size", "gamma", "tau", "learning_starts", "train_freq",
     "gradient_steps", "target_entropy_scale", "target_entropy", "ent_coef", "policy_kwargs", "device", "seed", "verbose",
     "buffer_size", "policy", "replay_buffer_class", "replay_buffer_kwargs", "stats_window_size", "tensorboard_log",
+    # MemberSAC's options: the learning rate and the init are fused; the delayed actor and the vector critic only at
+    # their defaults (UNFUSED_AT_DEFAULT).
+    "ent_coef_learning_rate", "network_init", "actor_update_freq", "vector_critic",
 }  # fmt: skip
+UNFUSED_AT_DEFAULT = {"actor_update_freq": 1, "vector_critic": False}
 
 
 def check_batched_engine(action_space: spaces.Space, member_kwargs: dict[str, Any]) -> None:
@@ -36,8 +40,8 @@ def check_batched_engine(action_space: spaces.Space, member_kwargs: dict[str, An
     """
     if not isinstance(action_space, spaces.Box):
         raise ValueError(CONTINUOUS_ONLY_MESSAGE.format(space=action_space))
-    for key in member_kwargs:
-        if key not in BATCHED_MEMBER_OPTIONS:
+    for key, value in member_kwargs.items():
+        if key not in BATCHED_MEMBER_OPTIONS or UNFUSED_AT_DEFAULT.get(key, value) != value:
             raise ValueError(
                 f"member.{key} is not supported by population.engine: batched (use population.engine: sequential)"
             )

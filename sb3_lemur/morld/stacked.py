@@ -15,6 +15,7 @@ from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN
 from torch import nn
 
+from sb3_lemur.morld.member_sac import MemberSAC
 from sb3_lemur.morld.members import TwoRateSAC
 
 CONTINUOUS_ONLY_MESSAGE = (
@@ -23,7 +24,11 @@ CONTINUOUS_ONLY_MESSAGE = (
 # Element-wise activations a stacked MLP can apply as they are (SB3's policy_kwargs.activation_fn).
 ELEMENTWISE = (nn.ReLU, nn.Tanh, nn.ELU, nn.LeakyReLU, nn.SiLU, nn.GELU, nn.Sigmoid, nn.Softplus, nn.Identity)
 # Options of a member subclass's constructor that the fused update reproduces (beyond SAC's own).
-SUPPORTED_SUBCLASS_OPTIONS = {TwoRateSAC: {"critic_learning_rate"}}
+# MemberSAC: its learning-rate options and its initialisation; its delayed actor and vector critic are not fused.
+SUPPORTED_SUBCLASS_OPTIONS = {
+    TwoRateSAC: {"critic_learning_rate"},
+    MemberSAC: {"critic_learning_rate", "ent_coef_learning_rate", "network_init", "reward_dim"},
+}
 SQUASH_EPSILON = 1e-6  # SB3's SquashedDiagGaussianDistribution
 LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 
