@@ -81,7 +81,8 @@ class MemberConfig:
     MO-SAC's options (continuous-action members only; SAC-discrete members ignore them, as ``critic_learning_rate``):
     ``ent_coef_learning_rate`` (the entropy coefficient's own LR), ``actor_update_freq`` (k: the actor and the entropy
     coefficient take k steps every k-th gradient step), ``vector_critic`` (one Q output per learned objective,
-    scalarised by the member's weight). See :mod:`sb3_lemur.morld.member_sac`.
+    scalarised by the member's weight), ``network_init`` (``sb3`` or ``mo_sac``: orthogonal layers, zero biases, a
+    quieter first policy). See :mod:`sb3_lemur.morld.member_sac`.
     """
 
     learning_rate: float = 3e-4
@@ -89,6 +90,7 @@ class MemberConfig:
     ent_coef_learning_rate: float | None = None
     actor_update_freq: int = 1
     vector_critic: bool = False
+    network_init: str = "sb3"
     batch_size: int = 256
     gamma: float = 0.99
     tau: float = 0.005

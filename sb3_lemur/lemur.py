@@ -421,7 +421,7 @@ class LEMUR:
                 member_kwargs["critic_learning_rate"] = member.critic_learning_rate
             member_kwargs.update(
                 ent_coef_learning_rate=member.ent_coef_learning_rate, actor_update_freq=member.actor_update_freq,
-                vector_critic=member.vector_critic,
+                vector_critic=member.vector_critic, network_init=member.network_init,
             )  # fmt: skip
         if member.target_entropy_scale is not None:
             member_kwargs["target_entropy_scale"] = member.target_entropy_scale

@@ -199,7 +199,7 @@ def test_every_shipped_config_builds_its_env_and_algorithm(tmp_path: Path, env_i
     assert lemur.learner is not None and lemur.learner.reward_dim == len(config.teachers)
     population = lemur._make_population()
     assert len(population.members) == config.population.pop_size
-    assert type(population.members[0]).__name__ in ("SAC", "TwoRateSAC", "SACDiscrete")
+    assert type(population.members[0]).__name__ in ("SAC", "TwoRateSAC", "MemberSAC", "SACDiscrete")
 
 
 def test_every_zoo_file_validates_for_every_env_and_baselines_inherit_lemur() -> None:

@@ -134,3 +134,16 @@ def test_mo_sac_init_is_orthogonal_with_quiet_first_policies_and_survives_load(t
     th.testing.assert_close(loaded.actor.latent_pi[0].weight, first)
     with pytest.raises(ValueError, match="network_init"):
         make_member(env, network_init="xavier", buffer_size=10)
+
+
+def test_the_member_section_reaches_the_members(tmp_path) -> None:
+    from sb3_lemur.config import load_zoo_config
+    from sb3_lemur.lemur import LEMUR
+
+    options = ["member.critic_learning_rate:0.001", "member.ent_coef_learning_rate:0.001", "member.network_init:mo_sac",
+               "member.vector_critic:true", "member.actor_update_freq:2", "buffer_size:2000"]  # fmt: skip
+    config = load_zoo_config("lemur", ENV_ID, overrides=options)
+    member = LEMUR(ENV_ID, config, tmp_path / "run", seed=0, verbose=0)._make_population().members[0]
+    assert isinstance(member, MemberSAC) and isinstance(member.critic, VectorContinuousCritic)
+    assert (member.critic_learning_rate, member.ent_coef_learning_rate) == (1e-3, 1e-3)
+    assert (member.actor_update_freq, member.network_init) == (2, "mo_sac")
