@@ -14,9 +14,9 @@ from sb3_lemur.atomic_io import torch_save_atomically
 from sb3_lemur.preferences.datasets import PreferenceDataset
 from sb3_lemur.preferences.query_sampling import QuerySampler, UniformQuerySampler
 from sb3_lemur.preferences.segments import EpisodeStore
-from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
+from sb3_lemur.preferences.teachers import Teacher, TeacherPanel, ask_teacher
 from sb3_lemur.reward_models.config import RewardModelConfig
-from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
+from sb3_lemur.reward_models.teacher_model import DIRICHLET_FLOOR, TeacherRewardModel
 from sb3_lemur.reward_models.training import FitResult, PreferenceData, PreferenceTrainer
 from sb3_lemur.reward_models.vector_reward import VectorRewardModel, load_teacher_model, save_teacher_model
 
@@ -121,14 +121,42 @@ class PreferenceRewardLearner:
                 self.observation_space, self.action_space, teacher.anchor, config or self.config, teacher_name=name
             ).to(self.device)
         model.eval()
-        dataset = PreferenceDataset.open_or_create(
-            self.data_dir / name, name, model.obs_dim, model.action_dim, self.segment_length
-        )
-        self.datasets[name] = dataset
+        self.datasets[name] = self.open_dataset(name, model)
         self.trainers[name] = PreferenceTrainer(model, np.random.default_rng(int(trainer_seed)))
         self.fitted[name] = False
         self.vector_reward.add_teacher(model)
         return model
+
+    def open_dataset(self, name: str, model: TeacherRewardModel) -> PreferenceDataset:
+        """Open (or create) a teacher's dataset, recording the weight of every label (format version 2).
+
+        A dataset written without label weights (version 1: every label at the anchor) still opens, but only for a model
+        that asks at the anchor (``label_weights: anchor``); it keeps being written without weights.
+
+        :param name: the teacher's name
+        :param model: its reward model (sizes the records)
+        """
+        directory = self.data_dir / name
+        weight_dim = model.native_dim
+        if not model.learns_from_query_weights and PreferenceDataset.exists(directory):
+            weight_dim = PreferenceDataset.open(directory).weight_dim or 0
+        return PreferenceDataset.open_or_create(
+            directory, name, model.obs_dim, model.action_dim, self.segment_length, weight_dim=weight_dim
+        )
+
+    def query_weights(self, name: str, n_queries: int) -> np.ndarray | None:
+        """The weights teacher ``name``'s next queries are asked at: (n, d) draws w ~ Dirichlet(kappa * anchor) from the
+        run's query generator when its model learns from query weights, else None (asked at the anchor).
+
+        :param name: the teacher
+        :param n_queries: how many
+        """
+        model = self.model(name)
+        if not model.learns_from_query_weights:
+            return None
+        anchor = np.asarray(self.panel[name].anchor, dtype=np.float64).reshape(-1)
+        alpha = np.maximum(model.config.kappa * anchor, DIRICHLET_FLOOR)
+        return self.query_rng.dirichlet(alpha, size=n_queries).astype(np.float32)
 
     def rng_states(self) -> dict[str, dict]:
         """Bit-generator states of the per-teacher trainers (for checkpoints)."""
@@ -154,12 +182,16 @@ class PreferenceRewardLearner:
             dataset = self.datasets[name]
             model = self.fitted_model(name)
             first, second = self.query_sampler.sample_pairs(store, n_queries, self.segment_length, self.query_rng, model)
+            weights = self.query_weights(name, n_queries)
             chunk = self.max_queries_per_call or n_queries
             answered = 0
             for begin in range(0, n_queries, chunk):
                 part = np.arange(begin, min(begin + chunk, n_queries))
-                labels = teacher.label(first[part], second[part], step)
-                answered += dataset.append(first[part], second[part], labels, step)
+                asked = None if weights is None else weights[part]
+                labels, used = ask_teacher(teacher, first[part], second[part], step, asked)
+                answered += dataset.append(
+                    first[part], second[part], labels, step, weights=used if dataset.weight_dim else None
+                )
             reports[name] = FeedbackReport(asked=n_queries, answered=answered, total=len(dataset))
         return reports
 

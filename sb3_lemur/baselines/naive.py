@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch as th
 
-from sb3_lemur.preferences.datasets import PreferenceDataset
 from sb3_lemur.preferences.teachers import Teacher
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_models.config import RewardModelConfig
@@ -24,8 +25,14 @@ class PooledRewardLearner(PreferenceRewardLearner):
     anchors (the first teacher's anchor until a second one is added would bias it, so the mean is taken over the
     anchors given at construction via ``pooled_anchor``).
 
+    Its teachers answer at their anchors (``label_weights: anchor`` whatever the config says): a label's weight would
+    tell the pooled model which teacher gave it, which RLHF-style pooling does not know.
+
     :param pooled_anchor: the anchor of the pooled model (default: the mean of the initial teachers' anchors)
     """
+
+    #: the ``label_weights`` of the pooled model; None keeps the config's (PbMORL-naive)
+    pooled_label_weights: str | None = "anchor"
 
     def __init__(self, *args: object, pooled_anchor: np.ndarray | None = None, **kwargs: object):
         self._pooled_anchor = pooled_anchor
@@ -36,19 +43,20 @@ class PooledRewardLearner(PreferenceRewardLearner):
         if POOLED not in self.trainers:
             anchor = self._pooled_anchor if self._pooled_anchor is not None else np.asarray(teacher.anchor)
             model_seed, trainer_seed = np.random.SeedSequence([self.seed, 1, 0]).generate_state(2)
+            config = config or self.config
+            if self.pooled_label_weights is not None:
+                config = dataclasses.replace(config, label_weights=self.pooled_label_weights)
             with th.random.fork_rng(devices=[]):
                 th.manual_seed(int(model_seed))
                 model = TeacherRewardModel.from_spaces(
-                    self.observation_space, self.action_space, anchor, config or self.config, teacher_name=POOLED
+                    self.observation_space, self.action_space, anchor, config, teacher_name=POOLED
                 ).to(self.device)
             model.eval()
             self.trainers[POOLED] = PreferenceTrainer(model, np.random.default_rng(int(trainer_seed)))
             self.fitted[POOLED] = False
             self.vector_reward.add_teacher(model)
         model = self.trainers[POOLED].model
-        self.datasets[teacher.name] = PreferenceDataset.open_or_create(
-            self.data_dir / teacher.name, teacher.name, model.obs_dim, model.action_dim, self.segment_length
-        )
+        self.datasets[teacher.name] = self.open_dataset(teacher.name, model)
         return model
 
     def model(self, name: str) -> TeacherRewardModel:
@@ -62,8 +70,8 @@ class PooledRewardLearner(PreferenceRewardLearner):
         parts = [PreferenceData.from_dataset(d) for d in self.datasets.values() if len(d) > 0]
         if not parts:
             return {}
-        union = PreferenceData(*(np.concatenate([getattr(p, f) for p in parts]) for f in PreferenceData.__dataclass_fields__))
         trainer = self.trainers[POOLED]
+        union = PreferenceData.concatenate(parts, trainer.model.native_dim)
         config = trainer.model.config
         n_epochs = epochs or (config.epochs_update if self.fitted[POOLED] else config.epochs_first)
         result = trainer.fit(union, n_epochs)

@@ -5,8 +5,9 @@ a multi-objective policy over those objectives: Envelope Q-learning (Yang et al.
 continuous ones (the paper's only structural substitution). Its reward model is LEMUR's weight-conditioned MLP
 f(s, a, w) -> R^d. Each teacher answers every query under its own fixed weight vector (its anchor), as in LEMUR.
 
-- ``pbmorl_naive``: one shared model over the pooled labels of all teachers; each label is conditioned on (Dirichlet
-  draws around) and projected with the weight of the teacher who gave it.
+- ``pbmorl_naive``: one shared model over the pooled labels of all teachers; each label is conditioned on and
+  projected with the weight it was asked at (``label_weights: dirichlet``: a Dirichlet draw around its teacher's
+  anchor; ``anchor``: fresh draws around, and projection on, its teacher's anchor).
 - ``pbmorl_utilitarian``: one model per teacher, trained on that teacher's labels only; the d-dim reward is their
   uniform average.
 
@@ -107,7 +108,10 @@ class PbMORLUtilitarianLearner(PreferenceRewardLearner):
 
 
 class PbMORLNaiveLearner(PooledRewardLearner):
-    """One weight-conditioned model fitted on every teacher's labels, each label under its own teacher's weight."""
+    """One weight-conditioned model fitted on every teacher's labels, each label under its own teacher's weight: with
+    ``label_weights: dirichlet`` the weight it was asked at (a draw around that teacher's anchor), else the anchor."""
+
+    pooled_label_weights = None
 
     def add_teacher(self, teacher: Any, config: Any = None) -> TeacherRewardModel:
         if not isinstance(self.vector_reward, NativeObjectiveReward):
@@ -121,7 +125,7 @@ class PbMORLNaiveLearner(PooledRewardLearner):
         if not names:
             return {}
         parts = [PreferenceData.from_dataset(self.datasets[name]) for name in names]
-        union = PreferenceData(*(np.concatenate([getattr(p, f) for p in parts]) for f in PreferenceData.__dataclass_fields__))
+        union = PreferenceData.concatenate(parts, self.trainers[POOLED].model.native_dim)
         rows = [np.asarray(self.panel[name].anchor, dtype=np.float32) for name in names]
         anchors = np.concatenate([np.repeat(row[None], len(part), axis=0) for row, part in zip(rows, parts)])
         trainer = self.trainers[POOLED]

@@ -153,7 +153,11 @@ class WelfareTrainer(PreferenceTrainer):
     model: WelfareRewardModel  # type: ignore[assignment]
 
     def _pair_scores(
-        self, first: tuple[th.Tensor, ...], second: tuple[th.Tensor, ...], anchors: th.Tensor | None
+        self,
+        first: tuple[th.Tensor, ...],
+        second: tuple[th.Tensor, ...],
+        anchors: th.Tensor | None,
+        query_weights: th.Tensor | None = None,
     ) -> tuple[th.Tensor, th.Tensor]:
         model = self.model
         # Welfare segments are never padded (FPbRL keeps unpadded segments): the absorbing masks are not used.

@@ -1,12 +1,16 @@
 """Durable, append-only preference datasets: one per teacher, written as the labels arrive.
 
-On-disk format, version 2 (version 1 had no ``absorbing`` fields). One directory per teacher holds two files.
+On-disk format, version 3 (version 2 had no ``weight``, version 1 no ``absorbing`` fields either; both still open, see
+below). One directory per teacher holds two files.
 
 ``meta.json``: a UTF-8 JSON object, written once and atomically (``meta.json.tmp``, fsync, ``os.replace``, fsync of
 the directory)::
 
-    {"format": "sb3-lemur-preferences", "version": 2, "teacher_name": "speed",
-     "obs_dim": 11, "action_dim": 3, "segment_length": 50}
+    {"format": "sb3-lemur-preferences", "version": 3, "teacher_name": "speed",
+     "obs_dim": 11, "action_dim": 3, "segment_length": 50, "weight_dim": 2}
+
+``weight_dim`` (new in version 3) is d, the length of the weight each label was given at (0 for a dataset whose
+labels carry no weight, e.g. FPbRL's welfare labels).
 
 ``labels.bin``: nothing but a sequence of records, one per answered query, in the order answered (no file header).
 Each record is a 16-byte header, packed little-endian as ``struct`` format ``"<4sQI"``:
@@ -30,6 +34,12 @@ fields, in this order:
 - ``step``: int64, the environment step at which the query was answered
 - ``query_id``: int64, the query's id (by default a counter over the queries asked of this dataset, skipped ones
   included, so the ids of stored records increase and a gap marks a skipped query)
+- ``weight``: float32 (weight_dim,), version 3 and only when ``weight_dim > 0``: the weight on the native-objective
+  simplex the teacher answered the query at (a Dirichlet draw around its anchor, or the anchor itself)
+
+Older versions open as they were written and keep being appended in their own version: version 2 (no ``weight_dim`` in
+``meta.json``, no ``weight`` field) and version 1 (no ``absorbing`` fields either: no padded step) open with
+``weight_dim = 0``, their labels all given at the teacher's anchor.
 
 Every record of a dataset has the same dtype, hence the same payload length. A reader in another language can skip
 the ``.npy`` header (its length is in the header's bytes 8-9, NumPy format 1.0) and read the fields packed in order.
@@ -59,7 +69,8 @@ from sb3_lemur.atomic_io import fsync_directory, write_atomically
 from sb3_lemur.preferences.segments import SegmentBatch
 
 FORMAT_NAME = "sb3-lemur-preferences"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)
 META_FILE = "meta.json"
 LABELS_FILE = "labels.bin"
 RECORD_MAGIC = b"LPR1"
@@ -79,6 +90,12 @@ def _check_positive_int(value: Any, name: str) -> int:
     return int(value)
 
 
+def _check_weight_dim(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} must be a non-negative integer (0: no weight per label), got {value!r}")
+    return int(value)
+
+
 def frame_record(payload: bytes) -> bytes:
     """One ``labels.bin`` record: the 16-byte header (magic, length, CRC32) followed by the payload.
 
@@ -87,19 +104,26 @@ def frame_record(payload: bytes) -> bytes:
     return RECORD_HEADER.pack(RECORD_MAGIC, len(payload), zlib.crc32(payload)) + payload
 
 
-def record_dtype(obs_dim: int, action_dim: int, segment_length: int) -> np.dtype:
+def record_dtype(
+    obs_dim: int, action_dim: int, segment_length: int, weight_dim: int = 0, version: int = FORMAT_VERSION
+) -> np.dtype:
     """The structured dtype of one record's payload (see the module docstring).
 
     :param obs_dim: observation size
     :param action_dim: action size
     :param segment_length: H
+    :param weight_dim: d of the per-label weight; 0 for records without one (all of versions 1 and 2)
+    :param version: the format version (1 has no absorbing masks)
     """
     dims = {"observations": obs_dim, "actions": action_dim, "next_observations": obs_dim}
     fields: list[tuple[str, str] | tuple[str, str, tuple[int, ...]]] = []
     for side in "01":
         fields += [(field + side, "<f4", (segment_length, dims[field])) for field in SEGMENT_FIELDS]
-        fields.append(("absorbing" + side, "u1", (segment_length,)))
+        if version >= 2:
+            fields.append(("absorbing" + side, "u1", (segment_length,)))
     fields += [("label", "<f4"), ("step", "<i8"), ("query_id", "<i8")]
+    if weight_dim > 0:
+        fields.append(("weight", "<f4", (weight_dim,)))
     return np.dtype(fields)
 
 
@@ -137,14 +161,27 @@ class PreferenceDataset:
     :param obs_dim: observation size
     :param action_dim: action size
     :param segment_length: H
+    :param weight_dim: d of the weight recorded with each label (0: none)
+    :param version: the on-disk format version it is written in (1 or 2 only for datasets created by older releases)
     """
 
-    def __init__(self, directory: str | os.PathLike, teacher_name: str, obs_dim: int, action_dim: int, segment_length: int):
+    def __init__(
+        self,
+        directory: str | os.PathLike,
+        teacher_name: str,
+        obs_dim: int,
+        action_dim: int,
+        segment_length: int,
+        weight_dim: int = 0,
+        version: int = FORMAT_VERSION,
+    ):
         self.directory = Path(directory)
         self.teacher_name = teacher_name
         self.obs_dim = obs_dim
         self.action_dim = action_dim
         self.segment_length = segment_length
+        self.weight_dim = int(weight_dim)
+        self.version = int(version)
         self._size = 0
         self._capacity = 0
         self._file_length = 0  # bytes of labels.bin that hold valid records
@@ -154,8 +191,9 @@ class PreferenceDataset:
         self._labels = np.empty(0, dtype=np.float32)  # (capacity,)
         self._steps = np.empty(0, dtype=np.int64)  # (capacity,)
         self._query_ids = np.empty(0, dtype=np.int64)  # (capacity,)
+        self._weights = np.empty((0, self.weight_dim), dtype=np.float32)  # (capacity, weight_dim)
         self._reserve(_INITIAL_CAPACITY)
-        self._record_dtype = record_dtype(obs_dim, action_dim, segment_length)
+        self._record_dtype = record_dtype(obs_dim, action_dim, segment_length, self.weight_dim, self.version)
         header = io.BytesIO()
         np.save(header, np.zeros((), dtype=self._record_dtype), allow_pickle=False)
         self._npy_header = header.getvalue()[: -self._record_dtype.itemsize]  # the same for every record
@@ -165,14 +203,17 @@ class PreferenceDataset:
     @property
     def meta(self) -> dict[str, Any]:
         """The content of ``meta.json``."""
-        return {
+        meta: dict[str, Any] = {
             "format": FORMAT_NAME,
-            "version": FORMAT_VERSION,
+            "version": self.version,
             "teacher_name": self.teacher_name,
             "obs_dim": self.obs_dim,
             "action_dim": self.action_dim,
             "segment_length": self.segment_length,
         }
+        if self.version >= 3:
+            meta["weight_dim"] = self.weight_dim
+        return meta
 
     @property
     def labels_path(self) -> Path:
@@ -181,7 +222,13 @@ class PreferenceDataset:
 
     @classmethod
     def create(
-        cls, directory: str | os.PathLike, teacher_name: str, obs_dim: int, action_dim: int, segment_length: int
+        cls,
+        directory: str | os.PathLike,
+        teacher_name: str,
+        obs_dim: int,
+        action_dim: int,
+        segment_length: int,
+        weight_dim: int = 0,
     ) -> PreferenceDataset:
         """Create an empty dataset in a new (or empty) directory.
 
@@ -190,6 +237,7 @@ class PreferenceDataset:
         :param obs_dim: observation size
         :param action_dim: action size
         :param segment_length: H
+        :param weight_dim: d, the length of the weight recorded with each label; 0 records none
         :raises ValueError: when the directory already holds a dataset
         """
         if not isinstance(teacher_name, str) or not teacher_name:
@@ -200,6 +248,7 @@ class PreferenceDataset:
             _check_positive_int(obs_dim, "obs_dim"),
             _check_positive_int(action_dim, "action_dim"),
             _check_positive_int(segment_length, "segment_length"),
+            _check_weight_dim(weight_dim, "weight_dim"),
         )
         path = dataset.directory
         if (path / META_FILE).exists():
@@ -233,11 +282,13 @@ class PreferenceDataset:
             meta = json.loads(meta_path.read_text(encoding="utf-8"))
         except (json.JSONDecodeError, UnicodeDecodeError) as error:
             raise ValueError(f"{meta_path} is not valid JSON ({error}): restore it or recreate the dataset") from error
-        if meta.get("format") != FORMAT_NAME or meta.get("version") != FORMAT_VERSION:
+        if meta.get("format") != FORMAT_NAME or meta.get("version") not in READABLE_VERSIONS:
             raise ValueError(
                 f"{meta_path} describes format {meta.get('format')!r} version {meta.get('version')!r}, "
-                f"expected {FORMAT_NAME!r} version {FORMAT_VERSION}: use a matching sb3_lemur version"
+                f"expected {FORMAT_NAME!r} version {' or '.join(map(str, READABLE_VERSIONS))}: "
+                "use a matching sb3_lemur version"
             )
+        version = int(meta["version"])
         try:
             dataset = cls(
                 path,
@@ -245,6 +296,8 @@ class PreferenceDataset:
                 _check_positive_int(meta["obs_dim"], f"obs_dim in {meta_path}"),
                 _check_positive_int(meta["action_dim"], f"action_dim in {meta_path}"),
                 _check_positive_int(meta["segment_length"], f"segment_length in {meta_path}"),
+                _check_weight_dim(meta["weight_dim"], f"weight_dim in {meta_path}") if version >= 3 else 0,
+                version=version,
             )
         except KeyError as error:
             raise ValueError(f"{meta_path} lacks the entry {error}: restore it or recreate the dataset") from error
@@ -270,8 +323,23 @@ class PreferenceDataset:
         return dataset
 
     @classmethod
+    @staticmethod
+    def exists(directory: str | os.PathLike) -> bool:
+        """Whether ``directory`` holds a dataset (its ``meta.json``).
+
+        :param directory: the dataset's directory
+        """
+        return (Path(directory) / META_FILE).exists()
+
+    @classmethod
     def open_or_create(
-        cls, directory: str | os.PathLike, teacher_name: str, obs_dim: int, action_dim: int, segment_length: int
+        cls,
+        directory: str | os.PathLike,
+        teacher_name: str,
+        obs_dim: int,
+        action_dim: int,
+        segment_length: int,
+        weight_dim: int = 0,
     ) -> PreferenceDataset:
         """Open the dataset in ``directory`` if there is one (checking that it matches), else create it.
 
@@ -280,10 +348,11 @@ class PreferenceDataset:
         :param obs_dim: observation size
         :param action_dim: action size
         :param segment_length: H
+        :param weight_dim: d of the per-label weight (0: none)
         :raises ValueError: when the existing dataset was created with other settings
         """
         if not (Path(directory) / META_FILE).exists():
-            return cls.create(directory, teacher_name, obs_dim, action_dim, segment_length)
+            return cls.create(directory, teacher_name, obs_dim, action_dim, segment_length, weight_dim)
         dataset = cls.open(directory)
         expected = {
             "teacher_name": teacher_name,
@@ -291,6 +360,17 @@ class PreferenceDataset:
             "action_dim": action_dim,
             "segment_length": segment_length,
         }
+        if dataset.weight_dim != weight_dim:
+            raise ValueError(
+                f"the preference dataset in {dataset.directory} records weights of length {dataset.weight_dim} "
+                f"(format version {dataset.version}), got weight_dim={weight_dim}: "
+                + (
+                    "its labels were all given at the teacher's anchor; continue it with reward_model.label_weights: "
+                    "anchor, or start a new run directory"
+                    if dataset.weight_dim == 0
+                    else "use another directory or the dataset's own settings"
+                )
+            )
         for key, value in expected.items():
             if dataset.meta[key] != value:
                 raise ValueError(
@@ -320,6 +400,9 @@ class PreferenceDataset:
             grown = np.empty(capacity, dtype=dtype)
             grown[: self._size] = getattr(self, attribute)[: self._size]
             setattr(self, attribute, grown)
+        grown_weights = np.empty((capacity, self.weight_dim), dtype=np.float32)
+        grown_weights[: self._size] = self._weights[: self._size]
+        self._weights = grown_weights
         self._capacity = capacity
 
     def _decode(self, index: int, payload: memoryview) -> memoryview | bytes:
@@ -350,10 +433,12 @@ class PreferenceDataset:
         for name, storage in self._segments.items():
             storage[: len(records)] = records[name]
         for side, mask in self._absorbing.items():
-            mask[: len(records)] = records["absorbing" + side] != 0
+            mask[: len(records)] = records["absorbing" + side] != 0 if self.version >= 2 else False
         self._labels[: len(records)] = records["label"]
         self._steps[: len(records)] = records["step"]
         self._query_ids[: len(records)] = records["query_id"]
+        if self.weight_dim:
+            self._weights[: len(records)] = records["weight"]
         self._size = len(records)
         self._next_query_id = int(self._query_ids[self._size - 1]) + 1 if self._size else 0
 
@@ -392,6 +477,7 @@ class PreferenceDataset:
         labels: np.ndarray,
         step: int,
         query_ids: np.ndarray | None = None,
+        weights: np.ndarray | None = None,
     ) -> int:
         """Store a teacher's answers durably (on disk, fsynced) and in memory; skipped (nan) answers are not stored.
 
@@ -402,6 +488,8 @@ class PreferenceDataset:
         :param labels: (B,) answers from :meth:`Teacher.label`: 0, 0.5, 1 or nan
         :param step: the environment step at which the queries were answered
         :param query_ids: (B,) ids of the queries; defaults to the next B values of the dataset's query counter
+        :param weights: (B, weight_dim) the weights the answers were given at; required when ``weight_dim > 0``, must
+            be None otherwise
         :return: the number of records stored
         :raises ValueError: when a shape differs from the dataset's or a label is not 0, 0.5, 1 or nan
         """
@@ -422,6 +510,7 @@ class PreferenceDataset:
             if ids.shape != (n_pairs,) or not np.issubdtype(ids.dtype, np.integer):
                 raise ValueError(f"query_ids must be ({n_pairs},) integers, one per label, got {ids.dtype} {ids.shape}")
             ids = ids.astype(np.int64)
+        weight_rows = self._check_weights(weights, n_pairs)
         segments = {
             "0": self._segment_arrays(first, "first", n_pairs),
             "1": self._segment_arrays(second, "second", n_pairs),
@@ -437,10 +526,15 @@ class PreferenceDataset:
         for side in "01":
             for field in SEGMENT_FIELDS:
                 records[field + side] = segments[side][field][kept]
-            records["absorbing" + side] = masks[side][kept]
+            if self.version >= 2:
+                records["absorbing" + side] = masks[side][kept]
+            elif masks[side][kept].any():
+                raise ValueError(f"{self.directory} is format version 1, which has no absorbing steps: start a new dataset")
         records["label"] = label_array[kept]
         records["step"] = step
         records["query_id"] = ids[kept]
+        if self.weight_dim:
+            records["weight"] = weight_rows[kept]
         self._write(b"".join(frame_record(self._npy_header + record.tobytes()) for record in records))
 
         start, stop = self._size, self._size + len(kept)
@@ -452,9 +546,31 @@ class PreferenceDataset:
         self._labels[start:stop] = label_array[kept]
         self._steps[start:stop] = step
         self._query_ids[start:stop] = ids[kept]
+        if self.weight_dim:
+            self._weights[start:stop] = weight_rows[kept]
         self._size = stop
         self._next_query_id = next_query_id
         return len(kept)
+
+    def _check_weights(self, weights: np.ndarray | None, n_pairs: int) -> np.ndarray:
+        """The (B, weight_dim) float32 weights of an append, checked against the dataset's ``weight_dim``."""
+        if self.weight_dim == 0:
+            if weights is not None:
+                raise ValueError(
+                    f"{self.directory} records no label weights (weight_dim 0, format version {self.version}): append "
+                    "without weights, or start a new dataset with weight_dim"
+                )
+            return np.zeros((n_pairs, 0), dtype=np.float32)
+        if weights is None:
+            raise ValueError(
+                f"{self.directory} records a weight per label: pass weights of shape ({n_pairs}, {self.weight_dim})"
+            )
+        rows = np.asarray(weights, dtype=np.float32)
+        if rows.shape != (n_pairs, self.weight_dim) or not np.all(np.isfinite(rows)):
+            raise ValueError(
+                f"weights must be finite, of shape ({n_pairs}, {self.weight_dim}) (one weight per label), got {rows.shape}"
+            )
+        return rows
 
     def _write(self, data: bytes) -> None:
         with open(self.labels_path, "r+b") as file:
@@ -539,6 +655,11 @@ class PreferenceDataset:
     def query_ids(self) -> np.ndarray:
         """(N,) int64 query ids."""
         return self._view(self._query_ids)
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(N, weight_dim) float32 weights the labels were given at ((N, 0) when the dataset records none)."""
+        return self._view(self._weights)
 
     def __repr__(self) -> str:
         return (

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Iterable, Iterator, Sequence
 from typing import Protocol, runtime_checkable
@@ -35,13 +36,19 @@ class Teacher(Protocol):
     - ``name``: unique within a :class:`TeacherPanel`; names the teacher's preference dataset and reward model.
     - ``anchor``: (d,) the teacher's declared preference anchor on the simplex of native objectives. The reward model
       predicts the native objective vector and projects it on this anchor to obtain the teacher's utility.
+
+    Query weights (the paper's Appendix E): the learner may ask each query at a weight ``w`` drawn from
+    Dirichlet(kappa * anchor), passed as ``label(..., weight=w)`` ((B, d), one row per query); the teacher answers as if
+    its utility were ``w . r``. A teacher that cannot answer at a weight (a person) either has no ``weight`` parameter
+    or sets ``answers_at_weight = False``: it is then asked without one, answers at its anchor, and the dataset records
+    the anchor as the weight of its labels (see :func:`ask_teacher`).
     """
 
     name: str
     anchor: np.ndarray
 
     def label(self, first: SegmentBatch, second: SegmentBatch, step: int) -> np.ndarray:
-        """Answer B queries.
+        """Answer B queries (an implementation may add a keyword ``weight=None``, see the class docstring).
 
         :param first: the B first segments sigma^0
         :param second: the B second segments sigma^1
@@ -49,6 +56,40 @@ class Teacher(Protocol):
         :return: (B,) float labels in {0, 0.5, 1} or nan (skipped)
         """
         ...
+
+
+def answers_at_weight(teacher: Teacher) -> bool:
+    """Whether a teacher answers queries at a given weight: its ``label`` takes a ``weight`` keyword (or ``**kwargs``)
+    and it does not set ``answers_at_weight = False``.
+
+    :param teacher: any :class:`Teacher`
+    """
+    if getattr(teacher, "answers_at_weight", True) is False:
+        return False
+    try:
+        parameters = inspect.signature(teacher.label).parameters
+    except (TypeError, ValueError):
+        return False
+    return "weight" in parameters or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values())
+
+
+def ask_teacher(
+    teacher: Teacher, first: SegmentBatch, second: SegmentBatch, step: int, weights: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Ask B queries at the given weights; a teacher that cannot answer at a weight is asked at its anchor.
+
+    :param teacher: the teacher
+    :param first: the B first segments
+    :param second: the B second segments
+    :param step: environment step of the queries
+    :param weights: (B, d) query weights, or None to ask at the anchor
+    :return: ``(labels, used)``: the (B,) answers and the (B, d) float32 weights they were given at
+    """
+    anchor = np.asarray(teacher.anchor, dtype=np.float32).reshape(-1)
+    if weights is None or not answers_at_weight(teacher):
+        return teacher.label(first, second, step), np.repeat(anchor[None], len(first), axis=0)
+    weights = np.asarray(weights, dtype=np.float32)
+    return teacher.label(first, second, step, weight=weights), weights
 
 
 def _check_step(step: int, name: str = "step") -> int:
@@ -148,6 +189,11 @@ class ScriptedTeacher:
     it is the value SB3's bootstrap-free target gives a terminal state, so "fell after k steps" is worth the k steps'
     utilities and nothing more: on an env with a healthy bonus (Hopper) falling early loses the bonus of the padded steps.
 
+    Query weights: ``label(..., weight=w)`` answers query i with the utility ``w_i . r`` instead, moved by however far
+    the teacher's true weight has drifted from its anchor: ``w_i + (weights_at(t) - anchor)``, clipped at 0 and
+    renormalised (so a stationary teacher whose anchor is its weight answers exactly at ``w_i``, and a teacher that
+    changed its mind still answers with its new preferences around the asked weight).
+
     Non-stationary teachers: ``weights`` may be a :class:`WeightSchedule`; a query asked at step ``t`` is answered with
     ``weights.weights_at(t)``. The ``anchor`` that the learner is told defaults to the initial weights and does not
     follow later changes: the learner is not informed when a teacher changes its mind.
@@ -243,11 +289,25 @@ class ScriptedTeacher:
         """
         return self.schedule.weights_at(step)
 
-    def utilities(self, segments: SegmentBatch, step: int) -> np.ndarray:
+    def query_weights(self, weight: np.ndarray, step: int) -> np.ndarray:
+        """The weights the teacher really answers B queries asked at ``weight`` with (see the class docstring).
+
+        :param weight: (B, d) or (d,) asked weights
+        :param step: environment step
+        :return: (B, d) float64 rows on the simplex
+        """
+        asked = np.atleast_2d(np.asarray(weight, dtype=np.float64))
+        drift = self.weights_at(step).astype(np.float64) - self.anchor.astype(np.float64)
+        moved = np.clip(asked + drift, 0.0, None)
+        totals = moved.sum(axis=1, keepdims=True)
+        return np.where(totals > 0, moved / np.where(totals > 0, totals, 1.0), asked)
+
+    def utilities(self, segments: SegmentBatch, step: int, weight: np.ndarray | None = None) -> np.ndarray:
         """Per-step ground-truth utilities ``w . r_native`` of a batch of segments.
 
         :param segments: B segments with native rewards
         :param step: environment step (selects the weight)
+        :param weight: (B, d) or (d,) query weights (see :meth:`query_weights`); None uses the teacher's weight at ``step``
         :return: (B, H) float64
         """
         if segments.native_rewards is None:
@@ -256,28 +316,39 @@ class ScriptedTeacher:
                 "cut segments from a buffer that stores them (sample_segments does) or use a human teacher"
             )
         native = np.asarray(segments.native_rewards, dtype=np.float64)
-        weight = self.weights_at(step).astype(np.float64)
-        if native.ndim != 3 or native.shape[-1] != len(weight):
+        own = self.weights_at(step).astype(np.float64)
+        if native.ndim != 3 or native.shape[-1] != len(own):
             raise ValueError(
-                f"teacher {self.name!r} has weights of length {len(weight)}, expected {native.shape[-1]} "
+                f"teacher {self.name!r} has weights of length {len(own)}, expected {native.shape[-1]} "
                 f"(got native_rewards of shape {native.shape}, (B, H, d)): give the teacher one weight per native objective"
             )
-        utilities = native @ weight
+        if weight is None:
+            utilities = native @ own
+        else:
+            rows = self.query_weights(weight, step)
+            if rows.shape[1] != native.shape[-1] or len(rows) not in (1, len(native)):
+                raise ValueError(
+                    f"teacher {self.name!r} was asked at weights of shape {rows.shape}, expected ({len(native)}, "
+                    f"{native.shape[-1]}): pass one weight per query over the native objectives"
+                )
+            utilities = np.einsum("bhd,bd->bh", native, np.broadcast_to(rows, (len(native), rows.shape[1])))
         if segments.absorbing is not None:
             # The absorbing state after a termination is worth zero native reward (see the class docstring).
             utilities = np.where(segments.absorbing_mask, 0.0, utilities)
         return utilities
 
-    def label(self, first: SegmentBatch, second: SegmentBatch, step: int) -> np.ndarray:
+    def label(self, first: SegmentBatch, second: SegmentBatch, step: int, weight: np.ndarray | None = None) -> np.ndarray:
         """Answer B queries (see the class docstring for the rules).
 
         :param first: the B first segments sigma^0 (with native rewards)
         :param second: the B second segments sigma^1 (with native rewards)
         :param step: the environment step at which the queries are asked
+        :param weight: (B, d) per-query weights to answer at (the paper's Dirichlet draws), or None for the teacher's
+            own weight
         :return: (B,) float32 labels: 1 = second preferred, 0 = first, 0.5 = equal, nan = skipped
         """
-        u0 = self.utilities(first, step)
-        u1 = self.utilities(second, step)
+        u0 = self.utilities(first, step, weight)
+        u1 = self.utilities(second, step, weight)
         if u0.shape != u1.shape:
             raise ValueError(
                 f"first and second segments must have the same (B, H), got {u0.shape} and {u1.shape}: pair them one to one"

@@ -7,6 +7,7 @@ from typing import Any
 
 MODEL_KINDS = ("weight_conditioned", "ensemble")
 CONDITIONINGS = ("anchor", "member_weight")
+LABEL_WEIGHTS = ("dirichlet", "anchor")
 
 
 @dataclass
@@ -18,7 +19,12 @@ class RewardModelConfig:
     :param hidden_sizes: hidden layer widths
     :param learning_rate: Adam learning rate
     :param batch_size: queries per gradient step
-    :param kappa: Dirichlet concentration of the training-time conditioning weights, w ~ Dir(kappa * anchor)
+    :param kappa: Dirichlet concentration of the query weights, w ~ Dir(kappa * anchor)
+    :param label_weights: where the teachers' labels come from (weight-conditioned kind only). ``"dirichlet"`` (the
+        paper's Appendix E, default): each query is asked at its own w ~ Dir(kappa * anchor), the dataset records w, and
+        the Bradley-Terry logit is ``w . sum_t f(s_t, a_t, w)`` with that w. ``"anchor"`` (the behaviour before it):
+        every query is asked at the anchor; training conditions on fresh Dirichlet draws and projects on the anchor, so
+        the draw carries no label information
     :param ensemble_size: members of the ``"ensemble"`` kind
     :param conditioning: what the model is conditioned on when relabelling: ``"anchor"`` (default; the output depends on
         the transition and model version only, so the buffer caches it) or ``"member_weight"`` (the sampling member's
@@ -40,6 +46,7 @@ class RewardModelConfig:
     learning_rate: float = 2.5e-4
     batch_size: int = 64
     kappa: float = 30.0
+    label_weights: str = "dirichlet"
     ensemble_size: int = 3
     conditioning: str = "anchor"
     normalize_inputs: bool = True
@@ -54,6 +61,8 @@ class RewardModelConfig:
             raise ValueError(f"reward model kind {self.kind!r} is unknown: use one of {list(MODEL_KINDS)}")
         if self.conditioning not in CONDITIONINGS:
             raise ValueError(f"conditioning {self.conditioning!r} is unknown: use one of {list(CONDITIONINGS)}")
+        if self.label_weights not in LABEL_WEIGHTS:
+            raise ValueError(f"label_weights {self.label_weights!r} is unknown: use one of {list(LABEL_WEIGHTS)}")
         if self.kind == "ensemble" and self.conditioning != "anchor":
             raise ValueError("the ensemble reward model is unconditioned: set conditioning='anchor'")
         if self.kappa <= 0 or self.batch_size < 1 or self.learning_rate <= 0:

@@ -126,8 +126,10 @@ class TeacherRewardModel(StandardizedTransitionInputs):
     """Teacher j's reward model.
 
     ``"weight_conditioned"``: an MLP f_j(s, a, w) -> R^d predicting the native objective vector; the teacher's utility is
-    ``anchor . f_j(s, a, w)``. During training w ~ Dirichlet(kappa * anchor) per query; when relabelling, w is the anchor
-    (default) or the sampling member's weight mapped to native objectives.
+    ``anchor . f_j(s, a, w)``. Each query is asked at w ~ Dirichlet(kappa * anchor) and its Bradley-Terry logit is
+    ``w . sum_t f_j(s_t, a_t, w)`` (``label_weights: anchor``: asked at the anchor, conditioned on a fresh draw and
+    projected on the anchor); when relabelling, w is the anchor (default) or the sampling member's weight mapped to
+    native objectives.
     ``"ensemble"``: ``ensemble_size`` MLPs over (s, a), each predicting the utility; the utility is their mean.
 
     Inputs are standardised with statistics (``obs_mean`` ...) that are buffers of the module, so they are saved with it.
@@ -198,6 +200,12 @@ class TeacherRewardModel(StandardizedTransitionInputs):
     def is_weight_conditioned(self) -> bool:
         """True for LEMUR's weight-conditioned model."""
         return self.config.kind == "weight_conditioned"
+
+    @property
+    def learns_from_query_weights(self) -> bool:
+        """True when each label is asked, conditioned and projected at its own Dirichlet-drawn weight (the paper's
+        Appendix E, ``label_weights: dirichlet``); False asks at the anchor (``label_weights: anchor``, or an ensemble)."""
+        return self.is_weight_conditioned and self.config.label_weights == "dirichlet"
 
     # ------------------------------------------------------------------ outputs
     def member_utilities(
