@@ -30,6 +30,7 @@ from sb3_lemur.preferences.segments import valid_segment_starts
 from sb3_lemur.preferences.teachers import ScriptedTeacher, Teacher, TeacherPanel, WeightSchedule
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
+from sb3_lemur.reward_models.training import FitResult
 
 CHECKPOINT = "checkpoint"
 # LEMUR's pipeline and the baselines that differ from it only in how the teachers' signals are aggregated.
@@ -51,6 +52,18 @@ def build_teacher(config: TeacherConfig, seed: int) -> ScriptedTeacher:
     if config.eps is not None:
         teacher.eps = float(config.eps)
     return teacher
+
+
+def fit_summary(fit: FitResult) -> dict[str, Any]:
+    """What a run keeps of one reward-model fit (logged, checkpointed): training and validation loss and accuracy.
+
+    :param fit: the fit's result
+    """
+    return {
+        "loss": fit.loss, "accuracy": fit.accuracy, "queries": fit.n_queries, "validation_loss": fit.validation_loss,
+        "validation_accuracy": fit.validation_accuracy, "validation_queries": fit.n_validation,
+        "best_epoch": fit.best_epoch, "epochs": fit.epochs,
+    }  # fmt: skip
 
 
 def _without_nan(value: Any) -> Any:
@@ -282,7 +295,7 @@ class LEMUR:
         for name, n_queries in due.items():
             self.learner.collect(self.buffer, n_queries, step, teachers=[name])
         fits = self.learner.update(teachers=[n for n in names if len(self.learner.datasets[n]) > 0])
-        self.last_fit = {n: {"loss": f.loss, "accuracy": f.accuracy, "queries": f.n_queries} for n, f in fits.items()}
+        self.last_fit = {n: fit_summary(f) for n, f in fits.items()}
         if fits and self.config.relabel_all:
             self.buffer.relabel_all()
         self.sessions += 1
@@ -436,6 +449,10 @@ class LEMUR:
         for name, fit in self.last_fit.items():
             logger.record(f"reward/{name}_loss", fit["loss"])
             logger.record(f"reward/{name}_accuracy", fit["accuracy"])
+            if fit.get("validation_queries"):
+                logger.record(f"reward/{name}_val_loss", fit["validation_loss"])
+                logger.record(f"reward/{name}_val_accuracy", fit["validation_accuracy"])
+                logger.record(f"reward/{name}_best_epoch", fit["best_epoch"])
         logger.record("reward/feedback_sessions", self.sessions)
         self.last_alignment = self.alignment()
         if self.last_alignment is not None:

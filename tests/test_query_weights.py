@@ -205,3 +205,40 @@ def test_a_version_2_dataset_requires_one_weight_per_label(tmp_path) -> None:
         dataset.append(first, first, np.array([1.0, 0.0]), step=0)
     dataset.append(first, first, np.array([1.0, np.nan]), step=0, weights=np.array([[0.3, 0.7], [0.5, 0.5]]))
     np.testing.assert_allclose(PreferenceDataset.open(tmp_path).weights, [[0.3, 0.7]])
+
+
+# ---------------------------------------------------------------------- validation share and early stopping
+
+
+def test_validation_mask_is_stable_as_the_dataset_grows() -> None:
+    from sb3_lemur.reward_models.training import validation_mask
+
+    small, large = validation_mask(200, 0.1), validation_mask(1000, 0.1)
+    np.testing.assert_array_equal(small, large[:200])
+    assert abs(large.mean() - 0.1) < 0.01 and not validation_mask(50, 0.0).any()
+
+
+def test_held_out_labels_are_not_trained_on_and_early_stopping_keeps_the_best_epoch(point_buffer, tmp_path) -> None:
+    from sb3_lemur.reward_models.training import PreferenceData, validation_mask
+
+    config = RewardModelConfig(validation_fraction=0.2, early_stopping_patience=3, **SMALL)
+    learner = PreferenceRewardLearner(
+        TeacherPanel([ScriptedTeacher("A", [0.8, 0.2])]), point_buffer.observation_space, point_buffer.action_space,
+        tmp_path, config, segment_length=10, seed=0,
+    )  # fmt: skip
+    learner.collect(point_buffer, 300, step=0)
+    data = PreferenceData.from_dataset(learner.datasets["A"])
+    held_out = validation_mask(len(data), 0.2)
+    # Flip the held-out answers: a model that never sees them ranks them wrongly, one that trained on them would not.
+    data.labels = np.where(held_out, 1.0 - data.labels, data.labels).astype(np.float32)
+    trainer = learner.trainers["A"]
+    fit = trainer.fit(data, epochs=200)
+    assert fit.n_validation == held_out.sum() and fit.accuracy > 0.9
+    assert fit.validation_accuracy < 0.2
+    # The flipped validation loss grows as the model learns: early stopping stops long before 200 epochs and keeps
+    # the best epoch's parameters, whose validation loss is the reported one.
+    assert fit.epochs < 200 and fit.best_epoch == fit.epochs - 3
+    again = trainer._validation_scores(
+        tuple(trainer._tensors(data)), th.as_tensor(np.flatnonzero(held_out)), None, trainer._query_weights(data, None)
+    )
+    assert again[0] == pytest.approx(fit.validation_loss)

@@ -39,6 +39,10 @@ class RewardModelConfig:
         embedding in place of the step's inputs) and shift the vector reward the policies optimise so that the absorbing
         state is worth zero; False is the earlier behaviour (no absorbing reward, no shift; padded steps, if any, count
         zero in the Bradley-Terry returns)
+    :param validation_fraction: share of each teacher's labels held out of training and scored after every epoch
+        (validation loss and accuracy are logged per fit); 0 trains on every label
+    :param early_stopping_patience: with a validation share, stop a fit once the validation loss has not improved for
+        this many epochs and keep the best epoch's parameters; 0 runs every epoch and keeps the last
     """
 
     kind: str = "weight_conditioned"
@@ -55,6 +59,8 @@ class RewardModelConfig:
     epochs_first: int = 100
     epochs_update: int = 30
     absorbing: bool = True
+    validation_fraction: float = 0.0
+    early_stopping_patience: int = 0
 
     def __post_init__(self) -> None:
         if self.kind not in MODEL_KINDS:
@@ -67,6 +73,12 @@ class RewardModelConfig:
             raise ValueError("the ensemble reward model is unconditioned: set conditioning='anchor'")
         if self.kappa <= 0 or self.batch_size < 1 or self.learning_rate <= 0:
             raise ValueError("kappa, batch_size and learning_rate must be positive")
+        if not 0.0 <= self.validation_fraction < 1.0:
+            raise ValueError(f"validation_fraction is a share of the labels in [0, 1), got {self.validation_fraction}")
+        if self.early_stopping_patience < 0:
+            raise ValueError(
+                f"early_stopping_patience is a number of epochs >= 0 (0: off), got {self.early_stopping_patience}"
+            )
         self.hidden_sizes = [int(h) for h in self.hidden_sizes]
 
     def to_dict(self) -> dict[str, Any]:
