@@ -1,10 +1,12 @@
 # Paper ablation 'query_budget' on MO-Cheetah (mo-halfcheetah-v5; teachers A=[0.6, 0.4], B=[0.4, 0.6] unless a run
 # overrides them).
-# Query-budget ablation: total_queries per teacher in {260, 1300, 2600, 5200} (5200 is the zoo default);
-# queries_per_session is min(300, total_queries), so the smallest budget is spent in the first session.
+# Query-budget ablation: total_queries per teacher in {260, 1300, 2600, 3900, 5200} (3900 is the zoo default, Figure 3);
+# every arm keeps the default schedule (first session after pre-training, then every K = 60000 MORL steps: 13
+# sessions) and spreads its budget evenly over it, queries_per_session = total_queries / 13 (20, 100, 200, 300, 400).
+# tests/test_experiment_files.py checks that each arm spends exactly its budget (sb3_lemur/preferences/schedule.py).
 #
 # Paper budget: every run uses zoo_configs/lemur.yml's mo-halfcheetah-v5 block (7.5e5 MORL steps, 1e5
-# pre-training steps, 5200 queries per teacher) and changes only the keys in its params; 5 seeds (0-4).
+# pre-training steps, 3900 queries per teacher: 13 sessions of 300, K = 60000) and changes only the keys in its params; 5 seeds (0-4).
 #
 #   python -m sb3_lemur.experiment experiments/ablation_query_budget.yml --max-procs 5
 #   python -m sb3_lemur.report logs/ablation_query_budget
@@ -27,7 +29,8 @@ log_dir: logs/ablation_query_budget
 seeds: [0, 1, 2, 3, 4]
 threads_per_run: 1
 runs:
-  - {name: queries_260, algo: lemur, env: mo-halfcheetah-v5, params: ["total_queries:260", "queries_per_session:260"]}
-  - {name: queries_1300, algo: lemur, env: mo-halfcheetah-v5, params: ["total_queries:1300", "queries_per_session:300"]}
-  - {name: queries_2600, algo: lemur, env: mo-halfcheetah-v5, params: ["total_queries:2600", "queries_per_session:300"]}
-  - {name: queries_5200, algo: lemur, env: mo-halfcheetah-v5, params: ["total_queries:5200", "queries_per_session:300"]}
+  - {name: queries_260, algo: lemur, env: mo-halfcheetah-v5, params: ["total_queries:260", "queries_per_session:20"]}
+  - {name: queries_1300, algo: lemur, env: mo-halfcheetah-v5, params: ["total_queries:1300", "queries_per_session:100"]}
+  - {name: queries_2600, algo: lemur, env: mo-halfcheetah-v5, params: ["total_queries:2600", "queries_per_session:200"]}
+  - {name: queries_3900, algo: lemur, env: mo-halfcheetah-v5, params: ["total_queries:3900", "queries_per_session:300"]}
+  - {name: queries_5200, algo: lemur, env: mo-halfcheetah-v5, params: ["total_queries:5200", "queries_per_session:400"]}

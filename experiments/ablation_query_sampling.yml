@@ -4,7 +4,7 @@
 # preference entropy (most uncertain first).
 #
 # Paper budget: every run uses zoo_configs/lemur.yml's mo-halfcheetah-v5 block (7.5e5 MORL steps, 1e5
-# pre-training steps, 5200 queries per teacher) and changes only the keys in its params; 5 seeds (0-4).
+# pre-training steps, 3900 queries per teacher: 13 sessions of 300, K = 60000) and changes only the keys in its params; 5 seeds (0-4).
 #
 #   python -m sb3_lemur.experiment experiments/ablation_query_sampling.yml --max-procs 5
 #   python -m sb3_lemur.report logs/ablation_query_sampling

@@ -5,8 +5,9 @@
 #   "n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000",
 #   "total_queries:900", "member.batch_size:256", "checkpoint_freq:5000"
 #
-# (a key the ablation sets itself is left out of the prefix). Budget-tied keys are scaled with it: query_budget
-# uses 45/225/450/900 queries (the paper's 260/1300/2600/5200 relative to 5200, times 900); teacher C joins at
+# (a key the ablation sets itself is left out of the prefix). Budget-tied keys are scaled with it: the small budget
+# has 3 sessions (steps 0, 5000, 10000) instead of 13, so query_budget keeps the paper's M per arm (20/100/200/300/400)
+# and spends 60/300/600/900/1200 queries (3 sessions of M); teacher C joins at
 # step 10000 of 20000 (paper: 400000 of 750000); teacher A's weights change at step 5000 of 20000 (paper: 200000
 # of 750000). Run names are <family>.<run>.
 #
@@ -27,10 +28,11 @@ runs:
   - {name: label_noise.eps_0.10, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "total_queries:900", "member.batch_size:256", "checkpoint_freq:5000", "teachers:[{name: A, weights: [0.6, 0.4], eps: 0.1}, {name: B, weights: [0.4, 0.6], eps: 0.1}]"]}
   - {name: label_noise.eps_0.15, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "total_queries:900", "member.batch_size:256", "checkpoint_freq:5000", "teachers:[{name: A, weights: [0.6, 0.4], eps: 0.15}, {name: B, weights: [0.4, 0.6], eps: 0.15}]"]}
   # query_budget
-  - {name: query_budget.queries_45, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "member.batch_size:256", "checkpoint_freq:5000", "total_queries:45", "queries_per_session:45"]}
-  - {name: query_budget.queries_225, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "member.batch_size:256", "checkpoint_freq:5000", "total_queries:225", "queries_per_session:225"]}
-  - {name: query_budget.queries_450, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "member.batch_size:256", "checkpoint_freq:5000", "total_queries:450", "queries_per_session:300"]}
+  - {name: query_budget.queries_60, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "member.batch_size:256", "checkpoint_freq:5000", "total_queries:60", "queries_per_session:20"]}
+  - {name: query_budget.queries_300, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "member.batch_size:256", "checkpoint_freq:5000", "total_queries:300", "queries_per_session:100"]}
+  - {name: query_budget.queries_600, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "member.batch_size:256", "checkpoint_freq:5000", "total_queries:600", "queries_per_session:200"]}
   - {name: query_budget.queries_900, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "member.batch_size:256", "checkpoint_freq:5000", "total_queries:900", "queries_per_session:300"]}
+  - {name: query_budget.queries_1200, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "member.batch_size:256", "checkpoint_freq:5000", "total_queries:1200", "queries_per_session:400"]}
   # query_length
   - {name: query_length.segment_50, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "total_queries:900", "member.batch_size:256", "checkpoint_freq:5000", "segment_length:50"]}
   - {name: query_length.segment_35, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "total_queries:900", "member.batch_size:256", "checkpoint_freq:5000", "segment_length:35"]}

@@ -107,9 +107,11 @@ class LemurConfig:
         keeps only segments of H real steps inside one episode (the earlier behaviour; with ``reward_model.absorbing:
         false`` it is exactly the earlier pipeline)
     :param queries_per_session: M, queries per teacher per feedback session
-    :param total_queries: query budget per teacher (sessions stop when it is spent)
-    :param feedback_interval: MORL steps between feedback sessions (a session starts at the first member-turn boundary
-        after the interval)
+    :param total_queries: query budget per teacher (sessions stop when it is spent); the default is the paper's 3900 =
+        13 sessions of M = 300
+    :param feedback_interval: K, MORL steps between feedback sessions (a session starts at the first member-turn
+        boundary after the interval); the default fits 13 sessions in 7.5e5 steps (0, 60k, ..., 720k), see
+        :func:`~sb3_lemur.preferences.schedule.feedback_schedule`
     :param query_sampler: ``uniform`` or ``entropy``
     :param relabel_all: recompute the whole buffer's cache after each reward update (otherwise lazily at sample time)
     :param eval_episodes: deterministic evaluation episodes per member
@@ -131,8 +133,8 @@ class LemurConfig:
     segment_length: int = 50
     pad_terminations: bool = True
     queries_per_session: int = 300
-    total_queries: int = 5_200
-    feedback_interval: int = 50_000
+    total_queries: int = 3_900
+    feedback_interval: int = 60_000
     query_sampler: str = "uniform"
     relabel_all: bool = False
     eval_episodes: int = 1

@@ -8,7 +8,8 @@ import pytest
 import yaml
 
 from sb3_lemur import experiment
-from sb3_lemur.config import load_zoo_config
+from sb3_lemur.config import configured_envs, load_zoo_config
+from sb3_lemur.preferences.schedule import feedback_schedule, labels_spent
 
 EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 FILES = sorted(EXPERIMENTS.glob("*.yml"))
@@ -72,8 +73,8 @@ def test_the_ablations_vary_what_they_claim():
     assert all(len({t.eps for t in cfg.teachers}) == 1 and weights(cfg) == [[0.6, 0.4], [0.4, 0.6]] for _, cfg in c.values())
 
     c = configs(EXPERIMENTS / "ablation_query_budget.yml")
-    assert sorted(cfg.total_queries for _, cfg in c.values()) == [260, 1300, 2600, 5200]
-    assert all(cfg.queries_per_session == min(300, cfg.total_queries) for _, cfg in c.values())
+    assert sorted(cfg.total_queries for _, cfg in c.values()) == [260, 1300, 2600, 3900, 5200]
+    assert all(cfg.queries_per_session * 13 == cfg.total_queries for _, cfg in c.values())
 
     c = configs(EXPERIMENTS / "ablation_query_length.yml")
     assert sorted(cfg.segment_length for _, cfg in c.values()) == [1, 35, 50]
@@ -112,11 +113,11 @@ def test_the_small_file_runs_every_ablation_at_a_small_budget():
     # the same runs, except that the query budgets are scaled to the small budget (and named by their value)
     budgets = {name for name in small if name.startswith("query_budget.")}
     assert set(small) - budgets == {name for name in expected if not name.startswith("query_budget.")}
-    assert sorted(small[name][1].total_queries for name in budgets) == [45, 225, 450, 900]
+    assert sorted(small[name][1].total_queries for name in budgets) == [60, 300, 600, 900, 1200]
     for name, (run, cfg) in small.items():
         assert run.seeds == (0,) and run.env == CHEETAH
         assert cfg.n_timesteps == 20_000 and cfg.population.exchange_every == 2500 and cfg.feedback_interval == 5000
-        assert cfg.member.batch_size == 256 and cfg.total_queries <= 900
+        assert cfg.member.batch_size == 256 and cfg.total_queries <= 1200
         assert cfg.explorer_steps == (0 if name == "components.no_pretraining" else 5000)
         assert all(t.start_step < cfg.n_timesteps for t in cfg.teachers)
         assert all(step < cfg.n_timesteps for t in cfg.teachers for step, _ in t.schedule)
@@ -132,3 +133,72 @@ def test_dry_run_prints_every_run_and_touches_nothing(tmp_path, capsys):
             assert f"{level}_{algo}" in out
     assert out.count(" start ") == 6 * 5 and "--algo oracle" in out and "-params teachers:[" in out
     assert not log.exists()
+
+
+# ---------------------------------------------------------------------- the query schedule (paper: 13 sessions of M)
+
+
+@pytest.mark.parametrize("env", [e for e in configured_envs("lemur") if not e.startswith("mo-two-goal-point")])
+def test_a_default_run_spends_13_sessions_of_m_per_teacher(env):
+    config = load_zoo_config("lemur", env)
+    sessions = feedback_schedule(config)
+    assert [s.queries for s in sessions] == [config.queries_per_session] * 13
+    assert labels_spent(config) == config.total_queries == 13 * config.queries_per_session
+    assert sessions[0].step == 0 and sessions[-1].step < config.n_timesteps
+    if env == CHEETAH:
+        assert config.total_queries == 3900 and config.feedback_interval == 60_000  # Figure 3's default
+
+
+@pytest.mark.parametrize("path", [EXPERIMENTS / "ablation_query_budget.yml", SMALL], ids=lambda p: p.name)
+def test_every_budget_arm_spends_exactly_its_budget_over_online_sessions(path):
+    arms = {name: cfg for name, (_, cfg) in configs(path).items() if "queries_" in name}
+    assert len(arms) == 5
+    for name, cfg in arms.items():
+        budget = int(name.rsplit("queries_", 1)[1])
+        sessions = feedback_schedule(cfg)
+        assert labels_spent(cfg) == cfg.total_queries == budget, name
+        assert len(sessions) > 1 and len({s.queries for s in sessions}) == 1, name  # spread evenly, not all at once
+
+
+def test_the_schedule_matches_lemurs_loop_without_pretraining():
+    config = load_zoo_config("lemur", CHEETAH, overrides=["explorer_steps:0"])
+    sessions = feedback_schedule(config)
+    assert sessions[0].step == config.population.exchange_every and len(sessions) == 13
+
+
+# ---------------------------------------------------------------------- each ablation varies one thing
+
+
+def flatten(value, prefix=""):
+    if isinstance(value, dict):
+        items = {}
+        for key, inner in value.items():
+            items.update(flatten(inner, f"{prefix}{key}."))
+        return items
+    return {prefix.rstrip("."): value}
+
+
+# What each family's runs may change against the default config of their algo and env (one thing: a teacher panel
+# comes with its reference point; a budget with its per-session share).
+VARIED = {
+    "components": [set(), {"population.shared_buffer"}, {"population.relabel"}, {"explorer_steps"}],
+    "label_noise": [{"teachers"}],
+    "query_budget": [{"total_queries", "queries_per_session"}, set()],
+    "query_length": [{"segment_length"}, set()],
+    "query_sampling": [{"query_sampler"}, set()],
+    "reward_model": [{"reward_model.kind"}, set()],
+    "conflict": [{"teachers"}, set()],
+    "overlapping": [{"teachers"}],
+    "more_teachers": [{"teachers", "ref_point"}],
+    "teacher_added": [{"teachers", "ref_point"}],
+    "nonstationary": [{"teachers"}],
+}
+
+
+@pytest.mark.parametrize("path", ABLATIONS, ids=lambda p: p.name)
+def test_each_ablation_run_varies_one_thing_against_the_default(path):
+    family = path.stem.removeprefix("ablation_")
+    for name, (run, cfg) in configs(path).items():
+        default = flatten(load_zoo_config(run.algo, run.env).to_dict())
+        changed = {key for key, value in flatten(cfg.to_dict()).items() if default.get(key) != value}
+        assert changed in VARIED[family], (name, changed)

@@ -7,8 +7,8 @@ default: &default
   buffer_size: !!float 1e6
   segment_length: 50                # H
   queries_per_session: 300          # M per teacher and session
-  total_queries: 5200               # per-teacher budget (not in the paper's tables: our choice, the top of its ablation range)
-  feedback_interval: 50000          # not in the paper's tables: our choice (15 online sessions over 7.5e5 steps)
+  total_queries: 3900               # per-teacher budget: Figure 3's default (13 sessions of M = 300)
+  feedback_interval: 60000          # K: 13 sessions at MORL steps 0, 60k, ..., 720k of 7.5e5 (sb3_lemur/preferences/schedule.py)
   query_sampler: uniform
   eval_episodes: 1
   checkpoint_freq: 50000
@@ -53,6 +53,7 @@ mo-hopper-v5:
   <<: *default
   explorer_steps: !!float 8e4
   queries_per_session: 500
+  total_queries: 6500               # 13 sessions of M = 500 (the paper states 3900 = 13 x 300 for MO-Cheetah only); K = 60k
   reward_model: {kind: weight_conditioned, hidden_sizes: [256, 256], learning_rate: !!float 3e-4, batch_size: 64, kappa: 30.0, epochs_first: 100, epochs_update: 30}
   member: {learning_rate: !!float 3e-4, critic_learning_rate: !!float 1e-4, batch_size: 1024, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}
   teachers:
@@ -65,8 +66,8 @@ mo-lunar-lander-v3:
   n_timesteps: !!float 1e5
   explorer_steps: !!float 5e4
   queries_per_session: 200
-  total_queries: 2000
-  feedback_interval: 10000
+  total_queries: 2600               # 13 sessions of M = 200
+  feedback_interval: 5000           # K: 13 sessions at 0, 5k, ..., 60k of 1e5 (a turn is 5000 steps, so K is a multiple)
   reward_model: {kind: weight_conditioned, hidden_sizes: [256, 256], learning_rate: !!float 5e-4, batch_size: 64, kappa: 30.0, epochs_first: 100, epochs_update: 30}
   population: {pop_size: 6, exchange_every: 5000, update_passes: 10, neighborhood_size: 2, weight_adaptation: psa, delta: 0.1, transfer: true, shared_buffer: true, relabel: true, scalarization: ws}
   member: {learning_rate: !!float 5e-5, batch_size: 512, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}   # discrete SAC: one learning rate
@@ -80,6 +81,7 @@ mo-lunar-lander-v3:
 mo-metaworld-drawer-close-v3:
   <<: *default
   n_timesteps: !!float 5e5
+  feedback_interval: 40000          # K: 13 sessions of M = 300 (3900 labels) at 0, 40k, ..., 480k of 5e5
   reward_model: {kind: weight_conditioned, hidden_sizes: [256, 256], learning_rate: !!float 1.5e-4, batch_size: 64, kappa: 30.0, epochs_first: 100, epochs_update: 30}
   member: {learning_rate: !!float 1e-4, critic_learning_rate: !!float 1e-4, batch_size: 512, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}
   teachers:
