@@ -161,7 +161,8 @@ class LEMUR:
             learning_rate=config.explorer.learning_rate,
             learning_starts=config.explorer.learning_starts,
             policy_kwargs=dict(net_arch=config.explorer.net_arch),
-            replay_buffer_kwargs=dict(relabel=config.population.relabel, scalarization=config.population.scalarization),
+            # Pre-training always relabels its k-NN reward; ``population.relabel`` applies to the MORL stage only.
+            replay_buffer_kwargs=dict(relabel=True, scalarization=config.population.scalarization),
             device=config.device,
             verbose=0,
         )  # fmt: skip
@@ -268,7 +269,7 @@ class LEMUR:
         else:
             assert self.learner is not None
             self.learner.add_teacher(teacher)
-            if self.buffer.size() >= self.config.segment_length:
+            if self.query_store().size() >= self.config.segment_length:
                 self._feedback([teacher.name], step)
         if self.population is not None:
             self.population.teacher_names = list(self.active)
@@ -292,12 +293,16 @@ class LEMUR:
         budget = self.config.total_queries
         due = {n: min(self.config.queries_per_session, budget - self.learner.queries_used()[n]) for n in names}
         due = {n: q for n, q in due.items() if q > 0}
+        store = self.query_store()
         for name, n_queries in due.items():
-            self.learner.collect(self.buffer, n_queries, step, teachers=[name])
+            self.learner.collect(store, n_queries, step, teachers=[name])
         fits = self.learner.update(teachers=[n for n in names if len(self.learner.datasets[n]) > 0])
         self.last_fit = {n: fit_summary(f) for n, f in fits.items()}
         if fits and self.config.relabel_all:
-            self.buffer.relabel_all()
+            if isinstance(self.population, MORLDPopulation):
+                self.population.relabel_all()  # every member's storage without a shared buffer
+            else:
+                self.buffer.relabel_all()
         self.sessions += 1
         self.last_feedback_step = step
 
@@ -305,8 +310,13 @@ class LEMUR:
         """Whether query segments may end in termination (padded with the absorbing state)."""
         return self.config.pad_terminations and self.pads_terminations
 
+    def query_store(self) -> Any:
+        """Where queries are cut from: the shared buffer, or what the members collected when they do not share one."""
+        collected = getattr(self.population, "collected_store", None)
+        return self.buffer if collected is None else collected()
+
     def _segments_available(self) -> bool:
-        return len(valid_segment_starts(self.buffer, self.config.segment_length, self._pad_terminations())[0]) > 0
+        return len(valid_segment_starts(self.query_store(), self.config.segment_length, self._pad_terminations())[0]) > 0
 
     def _budget_left(self) -> bool:
         return self.learner is not None and any(v < self.config.total_queries for v in self.learner.queries_used().values())
@@ -393,6 +403,11 @@ class LEMUR:
             if self.population is None:
                 self._pre_morl_stage()
                 self.explorer = None  # its buffer lives on in the population
+                if self.buffer.relabel != config.population.relabel:
+                    # relabel: false (the ablation) freezes the MORL stage's learned rewards at insertion; the
+                    # pre-training transitions get theirs frozen at first use (their k-NN values are dropped).
+                    self.buffer.relabel = config.population.relabel
+                    self.buffer.cache_versions.fill(-1)
                 self.population = self._make_population()
             # Stage 1: the first feedback session (and for teachers that joined while the run was down).
             if self.learner is not None and self.last_feedback_step is None and self._segments_available():

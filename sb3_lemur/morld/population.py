@@ -17,6 +17,7 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
+from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_lemur.atomic_io import torch_save_atomically, write_atomically
@@ -168,6 +169,9 @@ class MORLDPopulation:
             )  # fmt: skip
         storage.set_reward_function(reward_function)
         self.storages = [storage] if shared_buffer else [self._copy_storage(storage) for _ in range(pop_size)]
+        # Without sharing, ``storage`` keeps the pre-training data and the members' copies grow apart from it.
+        self.source_storage = storage
+        self.copied_size = storage.size()
         kwargs = dict(member_kwargs or {})
         kwargs.setdefault("gamma", gamma)
         # SB3 counts learning_starts in a member's own steps; here it counts transitions in the shared buffer.
@@ -238,8 +242,26 @@ class MORLDPopulation:
 
     @property
     def storage(self) -> RelabelingReplayBuffer:
-        """The shared storage (the first one without sharing): queries are cut from it."""
+        """The shared storage (the first one without sharing)."""
         return self.storages[0]
+
+    def collected_store(self) -> Any:
+        """What queries are cut from: the shared storage, or without sharing the pre-training data once plus what each
+        member collected in its own storage (a :class:`~sb3_lemur.morld.collected.UnionEpisodeStore` snapshot)."""
+        if self.shared_buffer:
+            return self.storages[0]
+        from sb3_lemur.morld.collected import UnionEpisodeStore, added_positions
+        from sb3_lemur.preferences.segments import chronological_positions
+
+        source = self.source_storage
+        parts = [(source, chronological_positions(source)[: self.copied_size])]
+        parts += [(storage, added_positions(storage, self.copied_size)) for storage in self.storages]
+        return UnionEpisodeStore(parts)
+
+    def relabel_all(self) -> None:
+        """Recompute every storage's stale reward cache now (each member's own, without sharing)."""
+        for storage in self.storages:
+            storage.relabel_all()
 
     def set_weight(self, index: int, weight: np.ndarray) -> None:
         """Give member ``index`` a new weight (its buffer view's weight too; no cache is invalidated).
@@ -456,8 +478,12 @@ class MORLDPopulation:
             "iteration": self.iteration,
             "weights": self.weights.tolist(),
             "member_timesteps": [int(m.num_timesteps) for m in self.members],
+            "copied_size": self.copied_size,
         }
         write_atomically(path / "population.json", json.dumps(state, indent=2))
+        if not self.shared_buffer:  # the members' own storages (the shared one is saved by its owner)
+            for index, storage in enumerate(self.storages):
+                save_to_pkl(path / f"storage_{index}.pkl", storage)
         torch_save_atomically(self.archive.entries, path / "archive.pt")
 
     def load_members(self, directory: str | os.PathLike) -> None:
@@ -467,6 +493,14 @@ class MORLDPopulation:
         """
         path = Path(directory)
         state = json.loads((path / "population.json").read_text())
+        self.copied_size = int(state.get("copied_size", self.copied_size))
+        if not self.shared_buffer and all((path / f"storage_{i}.pkl").exists() for i in range(self.pop_size)):
+            for index in range(self.pop_size):
+                storage: RelabelingReplayBuffer = load_from_pkl(path / f"storage_{index}.pkl")
+                storage.device = self.storages[index].device
+                storage.set_reward_function(self.reward_function)
+                self.storages[index] = storage
+                self.members[index].replay_buffer = storage.view(self.weights[index])
         for index, member in enumerate(self.members):
             # SB3's load restores what set_parameters would miss (log_ent_coef, counters); the buffer view is ours.
             loaded = type(member).load(path / f"member_{index}.zip", env=self.env, device=member.device)
