@@ -68,7 +68,13 @@ class PopulationConfig:
 
 @dataclass
 class MemberConfig:
-    """Hyperparameters of every SAC member (SB3 names; ``critic_learning_rate`` sets the Q learning rate apart)."""
+    """Hyperparameters of every SAC member (SB3 names; ``critic_learning_rate`` sets the Q learning rate apart).
+
+    ``target_entropy_convention``: how continuous-action members read ``target_entropy_scale``. ``morl_generalization``
+    (default): as the MORL-Generalization benchmark's MO-SAC, which the paper runs: the scale sets the discrete target
+    ``scale * log(n_actions)`` and continuous members keep ``-action_dim``; ``scaled``: continuous members use
+    ``-scale * action_dim`` (see :func:`~sb3_lemur.morld.members.make_member`).
+    """
 
     learning_rate: float = 3e-4
     critic_learning_rate: float | None = None
@@ -79,6 +85,7 @@ class MemberConfig:
     train_freq: int = 1
     gradient_steps: int = 1
     target_entropy_scale: float | None = None
+    target_entropy_convention: str = "morl_generalization"
     net_arch: list[int] = field(default_factory=lambda: [256, 256])
 
 
@@ -238,6 +245,8 @@ def _validate(config: LemurConfig, where: str) -> None:
         raise ConfigError(f"{where}: query_sampler {config.query_sampler!r} is unknown: use 'uniform' or 'entropy'")
     if config.population.weight_adaptation not in ("psa", None):
         raise ConfigError(f"{where}: population.weight_adaptation must be 'psa' or null")
+    if config.member.target_entropy_convention not in ("morl_generalization", "scaled"):
+        raise ConfigError(f"{where}: member.target_entropy_convention must be 'morl_generalization' or 'scaled'")
     if config.population.scalarization not in ("ws", "tchebycheff"):
         raise ConfigError(f"{where}: population.scalarization must be 'ws' or 'tchebycheff'")
 

@@ -349,6 +349,7 @@ class LEMUR:
             member_kwargs["critic_learning_rate"] = member.critic_learning_rate
         if member.target_entropy_scale is not None:
             member_kwargs["target_entropy_scale"] = member.target_entropy_scale
+            member_kwargs["target_entropy_convention"] = member.target_entropy_convention
         return member_kwargs
 
     def _make_population(self) -> MORLDPopulation:

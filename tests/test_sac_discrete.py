@@ -234,9 +234,17 @@ def test_make_member_picks_the_class_from_the_action_space():
 
 def test_make_member_target_entropy_scale_in_each_convention():
     discrete = make_member(PickActionEnv(), target_entropy_scale=0.3, device="cpu")
-    continuous = make_member(PickActionEnv(continuous=True), target_entropy_scale=0.5, device="cpu")
     assert discrete.target_entropy == pytest.approx(0.3 * np.log(3))
-    assert continuous.target_entropy == pytest.approx(-0.5)
+    # MORL-Generalization's MO-SAC (the paper's implementation): the scale is a discrete-action setting; a continuous
+    # member keeps -action_dim whatever the scale. "scaled" is the other reading, -scale * action_dim.
+    continuous = make_member(PickActionEnv(continuous=True), target_entropy_scale=0.3, device="cpu")
+    assert continuous.target_entropy == pytest.approx(-1.0)
+    scaled = make_member(
+        PickActionEnv(continuous=True), target_entropy_scale=0.5, target_entropy_convention="scaled", device="cpu"
+    )
+    assert scaled.target_entropy == pytest.approx(-0.5)
+    with pytest.raises(ValueError, match="target_entropy_convention"):
+        make_member(PickActionEnv(continuous=True), target_entropy_scale=0.5, target_entropy_convention="x", device="cpu")
     with pytest.raises(ValueError, match="not both"):
         make_member(PickActionEnv(), target_entropy_scale=0.3, target_entropy=0.2, device="cpu")
 

@@ -71,21 +71,28 @@ def check_sac_action_space(
     raise ValueError(UNSUPPORTED_SPACE_MESSAGE.format(env=name, space=space))
 
 
+TARGET_ENTROPY_CONVENTIONS = ("morl_generalization", "scaled")
+
+
 def make_member(
     env: gym.Env | VecEnv,
     policy: str = "MlpPolicy",
     member_class: type[OffPolicyAlgorithm] | None = None,
     target_entropy_scale: float | None = None,
+    target_entropy_convention: str = "morl_generalization",
     **sac_kwargs: Any,
 ) -> OffPolicyAlgorithm:
     """A population member for ``env``: SB3's ``SAC`` for a Box action space, :class:`SACDiscrete` for a Discrete one.
 
-    ``target_entropy_scale`` sets the entropy target of either kind, each in its own convention:
+    ``target_entropy_scale`` sets the entropy target, in the convention of the MORL-Generalization benchmark's MO-SAC
+    (the implementation the paper runs, Appendix E) unless ``target_entropy_convention="scaled"``:
 
     - Discrete: ``target_entropy = scale * log(n_actions)``, a fraction of the maximum entropy (SACDiscrete's
       default is 0.98; LEMUR's hyperparameter table uses 0.3). Smaller asks for a more deterministic policy.
-    - Box: ``target_entropy = -scale * action_dim``; ``scale = 1`` is SB3's ``"auto"``. A Gaussian's entropy has no
-      maximum, so the scale multiplies SB3's heuristic instead; smaller asks for *more* entropy here.
+    - Box, ``"morl_generalization"`` (default): the benchmark's continuous MO-SAC has no scale; its target is
+      ``-action_dim`` (SB3's ``"auto"``), so the scale is not used.
+    - Box, ``"scaled"``: ``target_entropy = -scale * action_dim`` (a Gaussian's entropy has no maximum, so the scale
+      multiplies SB3's heuristic; smaller asks for *more* entropy here).
 
     ``None`` keeps each class's own default (SB3's ``"auto"``; 0.98 for SACDiscrete).
 
@@ -93,6 +100,7 @@ def make_member(
     :param policy: the policy alias, as SB3 (``"MlpPolicy"``)
     :param member_class: force a class (e.g. ``SAC``); None picks by action space
     :param target_entropy_scale: see above; cannot be combined with an explicit ``target_entropy``
+    :param target_entropy_convention: ``"morl_generalization"`` or ``"scaled"``, how a Box member reads the scale
     :param sac_kwargs: the remaining SAC constructor arguments (``learning_rate``, ``replay_buffer_class``, ...);
         ``critic_learning_rate`` picks :class:`TwoRateSAC` (a ``SAC`` subclass) for Box actions
     :raises ValueError: for an action space no member supports, or ``SAC`` forced on a Discrete space
@@ -110,10 +118,16 @@ def make_member(
     if target_entropy_scale is not None:
         if sac_kwargs.get("target_entropy", "auto") != "auto":
             raise ValueError("give either target_entropy or target_entropy_scale, not both")
+        if target_entropy_convention not in TARGET_ENTROPY_CONVENTIONS:
+            raise ValueError(
+                f"target_entropy_convention {target_entropy_convention!r} is unknown: use one of {TARGET_ENTROPY_CONVENTIONS}"
+            )
         if issubclass(member_class, SACDiscrete):
             sac_kwargs["target_entropy_scale"] = target_entropy_scale
-        else:
+        elif target_entropy_convention == "scaled":
             sac_kwargs["target_entropy"] = -float(target_entropy_scale) * float(np.prod(space.shape))
+        else:
+            sac_kwargs["target_entropy"] = -float(np.prod(space.shape))
     return member_class(policy, env, **sac_kwargs)
 
 
