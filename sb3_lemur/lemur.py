@@ -54,6 +54,19 @@ def build_teacher(config: TeacherConfig, seed: int) -> ScriptedTeacher:
     return teacher
 
 
+def evaluation_protocol(config: LemurConfig) -> dict[str, Any]:
+    """How ``results.json``'s returns were measured: episodes per member, and which figures are discounted.
+
+    :param config: the run's configuration
+    """
+    return {
+        "eval_episodes": config.eval_episodes,
+        "returns_discounted": {"front": False, "hypervolume": False, "front_discounted": True,
+                               "hypervolume_discounted": True},
+        "gamma": config.member.gamma,
+    }  # fmt: skip
+
+
 def fit_summary(fit: FitResult) -> dict[str, Any]:
     """What a run keeps of one reward-model fit (logged, checkpointed): training and validation loss and accuracy.
 
@@ -534,6 +547,7 @@ class LEMUR:
             "weights": report.get("weights"),
             "reward_alignment": None if alignment is None else {k: alignment[k] for k in ALIGNMENT_KEYS},
             "success_rate": report.get("success_rate"),
+            **evaluation_protocol(self.config),
             **self._extra_results(),
         }  # fmt: skip
 

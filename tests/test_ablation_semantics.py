@@ -60,7 +60,9 @@ def test_an_unshared_population_queries_relabels_and_saves_what_its_members_coll
     population.save(tmp_path / "pop")
     fresh_storage = RelabelingReplayBuffer(5000, env.observation_space, env.action_space, device="cpu")
     collect_random(fresh_storage, env, 300, seed=0)
-    fresh = MORLDPopulation(env, GroundTruthTeacherReward(TEACHERS), make_mo_env(ENV_ID), **{**options, "storage": fresh_storage})
+    fresh = MORLDPopulation(
+        env, GroundTruthTeacherReward(TEACHERS), make_mo_env(ENV_ID), **{**options, "storage": fresh_storage}
+    )
     fresh.load_members(tmp_path / "pop")
     assert [s.size() for s in fresh.storages] == sizes
     assert all(m.replay_buffer.storage is s for m, s in zip(fresh.members, fresh.storages))

@@ -202,3 +202,53 @@ def test_each_ablation_run_varies_one_thing_against_the_default(path):
         default = flatten(load_zoo_config(run.algo, run.env).to_dict())
         changed = {key for key, value in flatten(cfg.to_dict()).items() if default.get(key) != value}
         assert changed in VARIED[family], (name, changed)
+
+
+# ---------------------------------------------------------------------- baselines under LEMUR's budget (Appendix F)
+
+
+@pytest.mark.parametrize("env", configured_envs("lemur"))
+def test_pbmorl_asks_as_many_queries_per_teacher_and_session_as_lemur(env):
+    lemur = load_zoo_config("lemur", env)
+    for algo in ("pbmorl_naive", "pbmorl_utilitarian"):
+        config = load_zoo_config(algo, env)
+        assert (config.queries_per_session, config.total_queries, config.feedback_interval) == (
+            lemur.queries_per_session, lemur.total_queries, lemur.feedback_interval,
+        )  # fmt: skip
+
+
+@pytest.mark.parametrize("env", configured_envs("moral"))
+def test_morals_active_queries_fit_its_morl_stage(env):
+    config = load_zoo_config("moral", env)
+    assert config.n_timesteps // config.moral.query_interval >= config.moral.active_queries
+
+
+def test_morals_stage_2_sac_uses_appendix_f_settings():
+    from types import SimpleNamespace
+
+    from gymnasium import spaces
+
+    from sb3_lemur.baselines.moral import MORAL
+
+    moral = MORAL.__new__(MORAL)
+    moral.config = load_zoo_config("moral", CHEETAH)
+    moral.env = SimpleNamespace(action_space=spaces.Box(-1, 1, (6,)))
+    kwargs = moral._member_kwargs()
+    assert kwargs["learning_rate"] == 3e-4 and kwargs["batch_size"] == 256  # the paper's MORAL stage-2 table
+    assert "critic_learning_rate" not in kwargs and "target_entropy_scale" not in kwargs
+    assert load_zoo_config("lemur", CHEETAH).member.batch_size == 1024  # LEMUR's members differ
+
+
+# ---------------------------------------------------------------------- evaluation protocol
+
+
+@pytest.mark.parametrize("env", ["mo-halfcheetah-v5", "mo-hopper-v5", "mo-metaworld-drawer-close-v3"])
+def test_mujoco_evaluates_5_episodes_per_member(env):
+    assert load_zoo_config("lemur", env).eval_episodes == 5
+
+
+def test_every_reference_point_says_why():
+    lines = (Path(__file__).resolve().parent.parent / "zoo_configs" / "lemur.yml").read_text().splitlines()
+    ref_lines = [line for line in lines if line.strip().startswith("ref_point:")]
+    assert len(ref_lines) == len([e for e in configured_envs("lemur") if e != "mo-two-goal-point-discrete-v0"])
+    assert all("#" in line and len(line.split("#", 1)[1].strip()) > 20 for line in ref_lines), ref_lines

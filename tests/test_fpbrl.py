@@ -354,6 +354,11 @@ def test_fpbrl_end_to_end_results_and_resume(tmp_path: Path, env_id: str, one_to
     np.testing.assert_allclose(saved["weights"], [lam], rtol=1e-6)
     assert fpbrl.return_estimate.count > 0
     assert saved["reward_alignment"] is not None
+    # Every method's alignment reads component j as teacher j's; the ground-truth-matched one is reported apart.
+    assert fpbrl.alignment()["component_of_teacher"] == {"A": 0, "B": 1}
+    matched = saved["reward_alignment_best_permutation"]
+    assert matched["spearman"] >= saved["reward_alignment"]["spearman"] - 1e-9
+    assert sorted(matched["component_of_teacher"].values()) == [0, 1]
     member = type(fpbrl.population.members[0]).__name__
     assert member == ("SACDiscrete" if env_id == DISCRETE_ENV_ID else "PPO")
 

@@ -58,6 +58,9 @@ def test_end_to_end_learns_a_front_better_than_random(tmp_path: Path, algo: str)
     run_dir = tmp_path / algo / f"{ENV_ID}_1"
     saved = json.loads((run_dir / "results.json").read_text())
     assert saved["env_steps"] == 4000 and saved["algo"] == algo
+    assert saved["eval_episodes"] == 1 and saved["gamma"] == 0.99  # the evaluation protocol is in the results
+    assert saved["returns_discounted"] == {"front": False, "hypervolume": False, "front_discounted": True,
+                                           "hypervolume_discounted": True}  # fmt: skip
     teachers = np.array([[0.8, 0.2], [0.2, 0.8]])
     baseline = random_policy_hypervolume(saved["ref_point"], teachers)
     assert saved["hypervolume"] > 2 * baseline, (saved["hypervolume"], baseline)

@@ -10,7 +10,7 @@ default: &default
   total_queries: 3900               # per-teacher budget: Figure 3's default (13 sessions of M = 300)
   feedback_interval: 60000          # K: 13 sessions at MORL steps 0, 60k, ..., 720k of 7.5e5 (sb3_lemur/preferences/schedule.py)
   query_sampler: uniform
-  eval_episodes: 1
+  eval_episodes: 5                  # deterministic episodes per member and evaluation (MetaWorld: each draws a task variation)
   checkpoint_freq: 50000
   explorer:
     learning_rate: !!float 3e-4
@@ -47,7 +47,7 @@ mo-halfcheetah-v5:
   teachers:
     - {name: A, weights: [0.6, 0.4]}
     - {name: B, weights: [0.4, 0.6]}
-  ref_point: [-300.0, -300.0]       # our choice, below a random policy's teacher returns (about -140)
+  ref_point: [-300.0, -300.0]       # our choice: below a random policy's teacher returns (about -140), so every policy counts
 
 mo-hopper-v5:
   <<: *default
@@ -59,7 +59,7 @@ mo-hopper-v5:
   teachers:
     - {name: A, weights: [0.8, 0.1, 0.1]}
     - {name: B, weights: [0.3, 0.5, 0.2]}
-  ref_point: [-100.0, -100.0]
+  ref_point: [-100.0, -100.0]       # our choice: below every teacher return measured (random policy, 5 episodes: 13 to 38)
 
 mo-lunar-lander-v3:
   <<: *default
@@ -76,7 +76,7 @@ mo-lunar-lander-v3:
   teachers:
     - {name: A, weights: [0.6, 0.3, 0.05, 0.05]}
     - {name: B, weights: [0.6, 0.05, 0.3, 0.05]}
-  ref_point: [-150.0, -150.0]
+  ref_point: [-150.0, -150.0]       # our choice: inside a random policy's range (5 episodes: -175 to -76), so crashing adds no volume
 
 mo-metaworld-drawer-close-v3:
   <<: *default
@@ -87,7 +87,7 @@ mo-metaworld-drawer-close-v3:
   teachers:
     - {name: A, weights: [0.6, 0.4]}
     - {name: B, weights: [0.4, 0.6]}
-  ref_point: [-100.0, -100.0]
+  ref_point: [-100.0, -100.0]       # our choice: below a random policy's teacher returns (5 episodes: -40 to 480)
 
 # The small shipped env: a real two-teacher trade-off in a couple of minutes on 2 CPU cores.
 mo-two-goal-point-v0: &two_goal_point
@@ -100,6 +100,7 @@ mo-two-goal-point-v0: &two_goal_point
   total_queries: 300
   feedback_interval: 2000
   checkpoint_freq: 2000
+  eval_episodes: 1                  # a start within +-0.05 of a fixed point: one deterministic episode per member (kept fast)
   explorer: {learning_rate: !!float 1e-3, batch_size: 64, learning_starts: 200, net_arch: [64, 64]}
   reward_model: {kind: weight_conditioned, hidden_sizes: [64, 64], learning_rate: !!float 1e-3, batch_size: 64, kappa: 30.0, epochs_first: 50, epochs_update: 20}
   population: {pop_size: 3, exchange_every: 1000, update_passes: 10, neighborhood_size: 2, weight_adaptation: psa, delta: 0.1, transfer: true, shared_buffer: true, relabel: true, scalarization: ws}
@@ -107,7 +108,7 @@ mo-two-goal-point-v0: &two_goal_point
   teachers:
     - {name: A, weights: [0.8, 0.2]}
     - {name: B, weights: [0.2, 0.8]}
-  ref_point: [-200.0, -200.0]
+  ref_point: [-200.0, -200.0]       # our choice: about a random policy's teacher returns (5 episodes: -219 to -122)
 
 # Its discrete-action twin (9 velocities): SAC-discrete members, for the discrete paths (Envelope, SAC-discrete) in tests.
 mo-two-goal-point-discrete-v0:

@@ -6,6 +6,17 @@
 # query_interval must be at most n_timesteps / active_queries, or the query budget is not spent.
 base_config: lemur
 
+# The paper's 5000 active queries at a 200-step interval need 1e6 MORL steps; these envs have fewer, so the interval is
+# shortened until the 5000 queries fit (tests/test_experiment_files.py checks it for every env).
+mo-halfcheetah-v5:
+  moral: {active_queries: 5000, query_interval: 140}  # 7.5e5 / 140 = 5357 query slots
+
+mo-hopper-v5:
+  moral: {active_queries: 5000, query_interval: 140}
+
+mo-metaworld-drawer-close-v3:
+  moral: {active_queries: 5000, query_interval: 90}   # 5e5 / 90 = 5555 query slots
+
 mo-lunar-lander-v3:
   moral: {active_queries: 500, query_interval: 200}   # 1e5 MORL steps here: the paper's interval, 500 queries fit
 
@@ -15,6 +26,7 @@ mo-two-goal-point-v0: &small_moral
           expert_buffer_size: 3000, expert_net_arch: [64, 64], demo_episodes: 10, airl_generator_steps: 3000,
           airl_generator_learning_starts: 200, airl_disc_update_interval: 256, airl_disc_epochs: 10, airl_disc_batch: 128,
           airl_learning_rate: !!float 1e-3, airl_generator_buffer: 3000, airl_generator_batch: 128,
-          airl_generator_net_arch: [64, 64], active_queries: 300, query_interval: 20}
+          airl_generator_net_arch: [64, 64], active_queries: 300, query_interval: 20,
+          sac_learning_rate: !!float 1e-3, sac_batch_size: 128}
 
 mo-two-goal-point-discrete-v0: *small_moral

@@ -20,7 +20,7 @@ from sb3_lemur.baselines.ggf import RunningReturnEstimate, fairness_metrics, ggf
 from sb3_lemur.baselines.welfare_learner import WELFARE, WelfareRewardLearner
 from sb3_lemur.baselines.welfare_ppo import WelfarePPOPopulation
 from sb3_lemur.config import ConfigError, LemurConfig
-from sb3_lemur.lemur import LEMUR
+from sb3_lemur.lemur import ALIGNMENT_KEYS, LEMUR
 from sb3_lemur.metrics.alignment import reward_alignment
 from sb3_lemur.morld.evaluation import learned_rewards
 from sb3_lemur.morld.population import MORLDPopulation
@@ -192,7 +192,13 @@ class FPbRL(LEMUR):
         }
 
     def _extra_results(self) -> dict[str, Any]:
-        return {"fairness": self.fairness()}
+        matched = self.alignment(match_by_ground_truth=True)
+        return {
+            "fairness": self.fairness(),
+            "reward_alignment_best_permutation": None
+            if matched is None
+            else {k: matched[k] for k in (*ALIGNMENT_KEYS, "component_of_teacher")},
+        }
 
     def _log_extras(self, logger: Any) -> None:
         super()._log_extras(logger)
@@ -207,11 +213,17 @@ class FPbRL(LEMUR):
             logger.record(f"fairness/return_estimate_{names[j]}", value)
         logger.record(f"reward/{WELFARE}_queries", fairness["welfare_queries"])
 
-    def alignment(self) -> dict[str, Any] | None:
-        """Reward alignment of the welfare model's components with the teachers' utilities, under the matching of
-        components to teachers that maximises the mean Spearman correlation (GGF is symmetric, so the welfare labels
-        identify the components only up to a permutation; with more than 5 teachers component j is teacher j's).
-        Ground truth is read for this report only."""
+    def alignment(self, match_by_ground_truth: bool = False) -> dict[str, Any] | None:
+        """Reward alignment of the welfare model's components with the teachers' utilities, component j read as
+        teacher j's, as every method's alignment is scored (``results.json``'s ``reward_alignment``).
+
+        GGF is symmetric, so the welfare labels identify the components only up to a permutation. With
+        ``match_by_ground_truth`` the matching of components to teachers that maximises the mean Spearman correlation
+        is reported instead (at most 5 teachers; a ground-truth choice no other method gets, so ``results.json`` keeps
+        it apart, as ``reward_alignment_best_permutation``). Ground truth is read for this report only.
+
+        :param match_by_ground_truth: pick the best permutation of components by the ground truth
+        """
         population = self.population
         truth = self.ground_truth_weights(self.num_timesteps)
         if population is None or not population.evaluations or truth is None:
@@ -220,7 +232,8 @@ class FPbRL(LEMUR):
         learned = [learned_rewards(self.reward, episode) for episode in episodes]
         true = {name: [episode.native_rewards @ truth[j] for episode in episodes] for j, name in enumerate(self.active)}
         k = len(self.active)
-        orders = itertools.permutations(range(k)) if k <= MAX_MATCHED_TEACHERS else [tuple(range(k))]
+        identity = tuple(range(k))
+        orders = itertools.permutations(range(k)) if match_by_ground_truth and k <= MAX_MATCHED_TEACHERS else [identity]
         best: dict[str, Any] | None = None
         for order in orders:
             predicted = {name: [values[:, order[j]] for values in learned] for j, name in enumerate(self.active)}

@@ -208,6 +208,15 @@ class MORAL(LEMUR):
     def _single_policy(self) -> bool:
         return True  # one SAC on the posterior-mean scalarisation (the Utilitarian baseline's optimiser)
 
+    def _member_kwargs(self) -> dict[str, Any]:
+        """The stage-2 SAC of Appendix F's MORAL table (policy and Q learning rate, batch size), SB3's default entropy
+        target; the rest (gamma, network, train frequency) as LEMUR's members."""
+        kwargs = super()._member_kwargs()
+        for key in ("critic_learning_rate", "target_entropy_scale", "target_entropy_convention"):
+            kwargs.pop(key, None)
+        kwargs.update(learning_rate=self.config.moral.sac_learning_rate, batch_size=self.config.moral.sac_batch_size)
+        return kwargs
+
     def _make_population(self) -> MORLDPopulation:
         population = super()._make_population()
         population.set_weight(0, self.posterior.mean())

@@ -132,6 +132,9 @@ class MORALConfig:
     :param airl_generator_learning_starts: generator SAC ``learning_starts`` (our choice: the expert's); the generator
         otherwise uses the expert's learning rate and tau, and a learned entropy coefficient
     :param airl_generator_net_arch: generator hidden widths
+    :param sac_learning_rate: stage-2 SAC policy and Q learning rate (Appendix F's MORAL stage-2 table; LEMUR's
+        ``member`` section is not used, beyond gamma and the network)
+    :param sac_batch_size: stage-2 SAC batch size (the same table)
     :param active_queries: volume-removal queries over the whole run (all teachers together)
     :param query_interval: MORL env steps between queries
     :param candidate_pairs: segment pairs scored per query; the volume-removal best one is asked (our choice)
@@ -159,6 +162,8 @@ class MORALConfig:
     airl_generator_batch: int = 256
     airl_generator_learning_starts: int = 10_000
     airl_generator_net_arch: list[int] = field(default_factory=lambda: [256, 256])
+    sac_learning_rate: float = 3e-4
+    sac_batch_size: int = 256
     active_queries: int = 5000
     query_interval: int = 200
     candidate_pairs: int = 64
