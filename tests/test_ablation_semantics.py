@@ -19,9 +19,11 @@ from sb3_lemur.reward_models import GroundTruthTeacherReward
 ENV_ID = "mo-two-goal-point-v0"
 TEACHERS = np.array([[0.8, 0.2], [0.2, 0.8]])
 TINY = [
-    "n_timesteps:2000", "explorer_steps:500", "population.exchange_every:500", "feedback_interval:1000",
-    "queries_per_session:40", "total_queries:80", "checkpoint_freq:0", "reward_model.epochs_first:2",
-    "reward_model.epochs_update:2", "explorer.learning_starts:100",
+    "n_timesteps:800", "explorer_steps:300", "population.exchange_every:400", "feedback_interval:400",
+    "population.pop_size:2", "population.update_passes:2", "queries_per_session:20", "total_queries:40",
+    "checkpoint_freq:0", "reward_model.epochs_first:2", "reward_model.epochs_update:2", "reward_model.hidden_sizes:[16]",
+    "explorer.learning_starts:100", "explorer.net_arch:[16]", "member.net_arch:[16]", "member.batch_size:32",
+    "segment_length:10",
 ]  # fmt: skip
 
 
@@ -38,22 +40,22 @@ def test_an_unshared_population_queries_relabels_and_saves_what_its_members_coll
     storage = RelabelingReplayBuffer(5000, env.observation_space, env.action_space, device="cpu")
     collect_random(storage, env, 300, seed=0)
     options = dict(
-        pop_size=2, exchange_every=500, update_passes=2, teacher_weights=TEACHERS, ref_point=[-200.0, -200.0],
+        pop_size=2, exchange_every=200, update_passes=2, teacher_weights=TEACHERS, ref_point=[-200.0, -200.0],
         member_kwargs=dict(batch_size=32, policy_kwargs=dict(net_arch=[16, 16]), learning_starts=100), seed=0,
         shared_buffer=False, storage=storage, transfer=False, weight_adaptation=None,
     )  # fmt: skip
     population = MORLDPopulation(env, GroundTruthTeacherReward(TEACHERS), make_mo_env(ENV_ID), **options)
-    population.learn(1000)
+    population.learn(400)
     assert storage.size() == 300  # nobody appends to the pre-training buffer
     sizes = [s.size() for s in population.storages]
-    assert sizes == [800, 800]
+    assert sizes == [500, 500]
     collected = population.collected_store()
-    assert collected.size() == 300 + 500 + 500  # the pre-training data once, then each member's own
+    assert collected.size() == 300 + 200 + 200  # the pre-training data once, then each member's own
     assert len(valid_segment_starts(collected, 20)[0]) > len(valid_segment_starts(storage, 20)[0])
-    np.testing.assert_array_equal(collected.observations[300:800], population.storages[0].observations[300:800])
+    np.testing.assert_array_equal(collected.observations[300:500], population.storages[0].observations[300:500])
     # No segment joins two storages: episode ids never repeat across parts.
     ids = collected.episode_ids[:, 0]
-    assert np.all(np.diff(ids) >= 0) and ids[299] < ids[300] and ids[799] < ids[800]
+    assert np.all(np.diff(ids) >= 0) and ids[299] < ids[300] and ids[499] < ids[500]
     # relabel_all fills every member's storage.
     population.relabel_all()
     assert all((s.cache_versions[: s.size()] >= 0).all() for s in population.storages)
