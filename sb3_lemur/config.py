@@ -52,7 +52,12 @@ class TeacherConfig:
 
 @dataclass
 class PopulationConfig:
-    """MORL/D settings (see :class:`~sb3_lemur.morld.population.MORLDPopulation`)."""
+    """MORL/D settings (see :class:`~sb3_lemur.morld.population.MORLDPopulation`).
+
+    ``transfer_rule``: ``morld`` (MORL/D as published: in the first iteration, a trained member's actor to its untrained
+    neighbours) or ``dominated_full_state`` (the rule before: a dominating neighbour's full learner state to each
+    dominated member after every turn).
+    """
 
     pop_size: int = 6
     exchange_every: int = 10_000
@@ -64,6 +69,7 @@ class PopulationConfig:
     shared_buffer: bool = True
     relabel: bool = True
     scalarization: str = "ws"
+    transfer_rule: str = "morld"
 
 
 @dataclass
@@ -247,6 +253,8 @@ def _validate(config: LemurConfig, where: str) -> None:
         raise ConfigError(f"{where}: population.weight_adaptation must be 'psa' or null")
     if config.member.target_entropy_convention not in ("morl_generalization", "scaled"):
         raise ConfigError(f"{where}: member.target_entropy_convention must be 'morl_generalization' or 'scaled'")
+    if config.population.transfer_rule not in ("morld", "dominated_full_state"):
+        raise ConfigError(f"{where}: population.transfer_rule must be 'morld' or 'dominated_full_state'")
     if config.population.scalarization not in ("ws", "tchebycheff"):
         raise ConfigError(f"{where}: population.scalarization must be 'ws' or 'tchebycheff'")
 

@@ -311,6 +311,9 @@ class LEMUR:
             self.learner.collect(store, n_queries, step, teachers=[name])
         fits = self.learner.update(teachers=[n for n in names if len(self.learner.datasets[n]) > 0])
         self.last_fit = {n: fit_summary(f) for n, f in fits.items()}
+        refresh = getattr(self.population, "refresh_archive", None)
+        if fits and refresh is not None:
+            refresh()  # PSA compares members with archived policies under the updated rewards
         if fits and self.config.relabel_all:
             if isinstance(self.population, MORLDPopulation):
                 self.population.relabel_all()  # every member's storage without a shared buffer
@@ -379,7 +382,7 @@ class LEMUR:
             self.env, self.reward, self.eval_env, pop_size=1 if single else pop.pop_size, storage=self.buffer,
             exchange_every=pop.exchange_every, update_passes=pop.update_passes, neighborhood_size=pop.neighborhood_size,
             weight_adaptation=None if single else pop.weight_adaptation, delta=pop.delta,
-            transfer=pop.transfer and not single, shared_buffer=pop.shared_buffer,
+            transfer=pop.transfer and not single, transfer_rule=pop.transfer_rule, shared_buffer=pop.shared_buffer,
             weight_init="mean" if single else "spread", objective_names=self._objective_names(),
             relabel=pop.relabel, scalarization=pop.scalarization, eval_episodes=config.eval_episodes, gamma=member.gamma,
             teacher_weights=self.ground_truth_weights(0), teacher_names=list(self.active), ref_point=ref,

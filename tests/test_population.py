@@ -71,7 +71,7 @@ def test_a_turn_trains_the_selected_member_and_updates_the_others() -> None:
 
 
 def test_transfer_copies_the_dominating_neighbours_full_state() -> None:
-    population = make_population(transfer=True, weight_adaptation=None)
+    population = make_population(transfer=True, transfer_rule="dominated_full_state", weight_adaptation=None)
     population.learn(500)
     source, target = population.members
     # Make member 0 dominate member 1 on the learned front.

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -19,6 +21,7 @@ class ArchiveEntry:
     :param weight: the member's weight at evaluation time
     :param member: index of the member it came from
     :param step: population step at evaluation time
+    :param episodes: the evaluation episodes behind ``evaluation`` (to rescore it under a new reward model), or None
     """
 
     evaluation: np.ndarray
@@ -26,6 +29,7 @@ class ArchiveEntry:
     weight: np.ndarray
     member: int
     step: int
+    episodes: list[Any] | None = None
 
 
 class ParetoArchive:
@@ -44,7 +48,15 @@ class ParetoArchive:
             return np.zeros((0, 0))
         return np.stack([entry.evaluation for entry in self.entries])
 
-    def add(self, evaluation: np.ndarray, policy: th.nn.Module, weight: np.ndarray, member: int, step: int) -> bool:
+    def add(
+        self,
+        evaluation: np.ndarray,
+        policy: th.nn.Module,
+        weight: np.ndarray,
+        member: int,
+        step: int,
+        episodes: list[Any] | None = None,
+    ) -> bool:
         """Offer a policy; it is kept if no archived point dominates it, and it evicts those it dominates.
 
         :param evaluation: (m,) return vector
@@ -52,6 +64,7 @@ class ParetoArchive:
         :param weight: the member's weight
         :param member: member index
         :param step: population step
+        :param episodes: the evaluation episodes the return vector was computed on (kept to rescore it)
         :return: whether it entered the archive
         """
         evaluation = np.asarray(evaluation, dtype=np.float64).copy()
@@ -64,5 +77,21 @@ class ParetoArchive:
             return False
         state = {key: value.detach().cpu().clone() for key, value in policy.state_dict().items()}
         self.entries = [entry for entry, kept in zip(self.entries, keep[:-1]) if kept]
-        self.entries.append(ArchiveEntry(evaluation, state, np.asarray(weight).copy(), member, step))
+        self.entries.append(ArchiveEntry(evaluation, state, np.asarray(weight).copy(), member, step, episodes))
         return True
+
+    def rescore(self, score: Callable[[ArchiveEntry], np.ndarray]) -> int:
+        """Recompute every entry's evaluation (e.g. under an updated learned reward) and keep the non-dominated ones;
+        entries without their episodes cannot be rescored and are dropped.
+
+        :param score: the new (m,) return vector of an entry
+        :return: the entries kept
+        """
+        entries = [entry for entry in self.entries if entry.episodes is not None]
+        for entry in entries:
+            entry.evaluation = np.asarray(score(entry), dtype=np.float64)
+        if entries:
+            keep = non_dominated_mask(np.stack([entry.evaluation for entry in entries]))
+            entries = [entry for entry, kept in zip(entries, keep) if kept]
+        self.entries = entries
+        return len(entries)

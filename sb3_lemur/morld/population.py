@@ -46,6 +46,9 @@ class PopulationProgress(BaseCallback):
         return True
 
 
+TRANSFER_RULES = ("morld", "dominated_full_state")
+
+
 class MORLDPopulation:
     """MORL/D (Felten et al., 2024) on Stable-Baselines3: a population of SAC members, one per scalarisation weight.
 
@@ -76,6 +79,9 @@ class MORLDPopulation:
     :param shared_buffer: False gives each member its own storage (the ablation; pre-filled with a copy of
         ``storage``'s transitions when one is given)
     :param relabel: False computes rewards once at insertion (the ablation)
+    :param transfer_rule: ``"morld"`` (default: MORL/D's, the trained member's actor to its untrained neighbours during
+        the first iteration) or ``"dominated_full_state"`` (a dominating neighbour's full learner state to each
+        dominated member after every turn), see :meth:`transfer_weights`
     :param scalarization: ``"ws"`` or ``"tchebycheff"``
     :param eval_episodes: deterministic episodes per member evaluation
     :param gamma: discount of the members and of the discounted figures
@@ -110,6 +116,7 @@ class MORLDPopulation:
         transfer: bool = True,
         shared_buffer: bool = True,
         relabel: bool = True,
+        transfer_rule: str = "morld",
         scalarization: str = "ws",
         eval_episodes: int = 1,
         gamma: float = 0.99,
@@ -141,6 +148,9 @@ class MORLDPopulation:
         self.weight_adaptation = weight_adaptation
         self.delta = delta
         self.transfer = transfer
+        if transfer_rule not in TRANSFER_RULES:
+            raise ValueError(f"transfer_rule {transfer_rule!r} is unknown: use one of {', '.join(TRANSFER_RULES)}")
+        self.transfer_rule = transfer_rule
         self.shared_buffer = shared_buffer
         self.eval_episodes = eval_episodes
         self.gamma = gamma
@@ -341,7 +351,7 @@ class MORLDPopulation:
         self.timings["train_seconds"] += time.perf_counter() - start
         self.evaluate()
         if self.transfer:
-            self.transfer_weights()
+            self.transfer_weights(index)
         if self.weight_adaptation == "psa":
             self.adapt_weights()
         self.current_member = (index + 1) % self.pop_size
@@ -381,7 +391,9 @@ class MORLDPopulation:
             for i, member in enumerate(self.members)
         ]  # fmt: skip
         for i, (member, evaluation) in enumerate(zip(self.members, self.evaluations)):
-            self.archive.add(evaluation.learned_discounted, member.policy, self.weights[i], i, self.num_timesteps)
+            self.archive.add(
+                evaluation.learned_discounted, member.policy, self.weights[i], i, self.num_timesteps, evaluation.episodes
+            )
         self.timings["eval_seconds"] += time.perf_counter() - start
         return self.evaluations
 
@@ -389,13 +401,52 @@ class MORLDPopulation:
         """(N, m) members' discounted learned returns at the last evaluation."""
         return np.stack([e.learned_discounted for e in self.evaluations])
 
-    def transfer_weights(self) -> list[tuple[int, int]]:
-        """Copy the full learner state of a dominating neighbour into each dominated member (weights stay).
+    def refresh_archive(self) -> int:
+        """Rescore the Pareto archive under the current vector reward (call it after every reward-model update), so
+        that PSA compares members with archived policies under the same rewards.
 
-        Sources are snapshotted before any copy, so one round never chains transfers.
+        :return: the entries kept
+        """
+        from sb3_lemur.metrics.front import discounted_return
+        from sb3_lemur.morld.evaluation import learned_rewards
 
+        def score(entry: Any) -> np.ndarray:
+            rewards = [learned_rewards(self.reward_function, episode, entry.weight) for episode in entry.episodes]
+            return np.mean([discounted_return(r, self.gamma) for r in rewards], axis=0)
+
+        return self.archive.rescore(score)
+
+    def transfer_weights(self, last_trained: int | None = None) -> list[tuple[int, int]]:
+        """Weight transfer between neighbours, by ``transfer_rule``.
+
+        ``"morld"`` (MORL/D as published, morl-baselines' ``MORLD``): during the first iteration only, after member i's
+        turn, its actor (policy network) is copied into each neighbour not trained yet (index > i), whose actor
+        optimiser restarts; critics, targets and entropy coefficients stay. ``"dominated_full_state"``: after every
+        turn, each member dominated by a neighbour (on learned returns) receives the full learner state of the
+        dominating neighbour that is best under its own weight.
+
+        :param last_trained: the member whose turn just ended (``"morld"``; default: the current member)
         :return: the (source, target) pairs
         """
+        if self.transfer_rule == "morld":
+            return self._transfer_actor_to_untrained_neighbours(self.current_member if last_trained is None else last_trained)
+        return self._transfer_full_state_to_dominated()
+
+    def _transfer_actor_to_untrained_neighbours(self, source: int) -> list[tuple[int, int]]:
+        if self.iteration > 0:
+            return []
+        groups = neighborhoods(self.weights, self.neighborhood_size)
+        pairs = [(source, int(target)) for target in groups[source] if target > source]
+        actor = self.members[source].actor  # type: ignore[attr-defined]
+        for _, target in pairs:
+            member = self.members[target]
+            member.actor.load_state_dict(actor.state_dict())  # type: ignore[attr-defined]
+            optimizer = member.actor.optimizer  # type: ignore[attr-defined]
+            member.actor.optimizer = type(optimizer)(member.actor.parameters(), **optimizer.defaults)  # type: ignore[attr-defined]
+        return pairs
+
+    def _transfer_full_state_to_dominated(self) -> list[tuple[int, int]]:
+        """Sources are snapshotted before any copy, so one round never chains transfers."""
         points = self.learned_front()
         groups = neighborhoods(self.weights, self.neighborhood_size)
         pairs = []
