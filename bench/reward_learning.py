@@ -72,7 +72,7 @@ def saturated_fraction(learner: PreferenceRewardLearner) -> float:
             model.fit_normalizer(
                 np.concatenate([data.observations0, data.observations1]), np.concatenate([data.actions0, data.actions1])
             )
-        weights = th.as_tensor(np.asarray(data.weights)) if model.learns_from_query_weights else None
+        weights = th.as_tensor(np.array(data.weights)) if model.learns_from_query_weights else None
         with th.no_grad():
             r0, r1 = (
                 model.segment_returns(*(th.as_tensor(a) for a in segment), weights, weights)
