@@ -102,7 +102,7 @@ def test_collect_asks_each_query_at_a_dirichlet_draw_and_records_it(point_buffer
     np.testing.assert_allclose(learner.datasets["B"].weights, np.repeat(anchors[1:], 200, axis=0))
     reopened = PreferenceDataset.open(tmp_path / "A")
     np.testing.assert_array_equal(reopened.weights, weights_a)
-    assert json.loads((tmp_path / "A" / "meta.json").read_text())["version"] == 2
+    assert json.loads((tmp_path / "A" / "meta.json").read_text())["version"] == 3
 
 
 def test_labels_answer_at_the_stored_weight(point_buffer, tmp_path) -> None:
@@ -146,14 +146,17 @@ def test_logit_on_the_query_weight_identifies_each_native_objective(point_buffer
     assert min(scores["dirichlet"]) > min(scores["anchor"]) + 0.2, scores
 
 
-def write_version_1_dataset(directory, n: int = 3, obs_dim: int = 3, action_dim: int = 2, horizon: int = 4) -> np.ndarray:
-    """A dataset exactly as release 1 wrote it: meta without weight_dim, records without a weight field."""
+def write_old_dataset(
+    directory, n: int = 3, obs_dim: int = 3, action_dim: int = 2, horizon: int = 4, version: int = 1
+) -> np.ndarray:
+    """A dataset exactly as an older release wrote it: meta without weight_dim, records without a weight field
+    (version 1: without absorbing masks either)."""
     directory.mkdir(parents=True)
-    meta = {"format": "sb3-lemur-preferences", "version": 1, "teacher_name": "A", "obs_dim": obs_dim,
+    meta = {"format": "sb3-lemur-preferences", "version": version, "teacher_name": "A", "obs_dim": obs_dim,
             "action_dim": action_dim, "segment_length": horizon}  # fmt: skip
     (directory / "meta.json").write_text(json.dumps(meta))
-    dtype = record_dtype(obs_dim, action_dim, horizon)
-    assert "weight" not in dtype.names
+    dtype = record_dtype(obs_dim, action_dim, horizon, version=version)
+    assert "weight" not in dtype.names and ("absorbing0" in dtype.names) == (version >= 2)
     labels = np.array([0.0, 1.0, 0.5][:n], np.float32)
     payloads = []
     for i in range(n):
@@ -167,10 +170,12 @@ def write_version_1_dataset(directory, n: int = 3, obs_dim: int = 3, action_dim:
     return labels
 
 
-def test_version_1_datasets_still_open_and_train_at_the_anchor(tmp_path, point_buffer) -> None:
-    labels = write_version_1_dataset(tmp_path / "old")
+@pytest.mark.parametrize("version", [1, 2])
+def test_older_datasets_still_open_and_are_appended_in_their_version(tmp_path, version) -> None:
+    labels = write_old_dataset(tmp_path / "old", version=version)
     dataset = PreferenceDataset.open(tmp_path / "old")
-    assert dataset.version == 1 and dataset.weight_dim == 0 and dataset.weights.shape == (3, 0)
+    assert dataset.version == version and dataset.weight_dim == 0 and dataset.weights.shape == (3, 0)
+    assert not dataset.absorbing0.any()
     np.testing.assert_array_equal(dataset.labels, labels)
     np.testing.assert_array_equal(dataset.observations0[:, 0, 0], [0, 1, 2])
     with pytest.raises(ValueError, match="label_weights: anchor"):
@@ -179,13 +184,13 @@ def test_version_1_datasets_still_open_and_train_at_the_anchor(tmp_path, point_b
     first = SegmentBatch(np.ones((1, 4, 3), np.float32), np.ones((1, 4, 2), np.float32), np.ones((1, 4, 3), np.float32))
     assert dataset.append(first, first, np.array([1.0]), step=9) == 1
     again = PreferenceDataset.open(tmp_path / "old")
-    assert len(again) == 4 and again.version == 1
-    assert json.loads((tmp_path / "old" / "meta.json").read_text())["version"] == 1
+    assert len(again) == 4 and again.version == version
+    assert json.loads((tmp_path / "old" / "meta.json").read_text())["version"] == version
 
 
-def test_learner_continues_a_version_1_run_only_when_asking_at_the_anchor(tmp_path, point_buffer) -> None:
+def test_learner_continues_an_older_run_only_when_asking_at_the_anchor(tmp_path, point_buffer) -> None:
     env = make_vec_env(ENV_ID, 1, seed=0)
-    write_version_1_dataset(tmp_path / "prefs" / "A", 3, env.observation_space.shape[0], env.action_space.shape[0], 10)
+    write_old_dataset(tmp_path / "prefs" / "A", 3, env.observation_space.shape[0], env.action_space.shape[0], 10, version=2)
     panel = TeacherPanel([ScriptedTeacher("A", [0.5, 0.5])])
     with pytest.raises(ValueError, match="label_weights: anchor"):
         PreferenceRewardLearner(panel, env.observation_space, env.action_space, tmp_path / "prefs", RewardModelConfig(), 10)
@@ -198,7 +203,7 @@ def test_learner_continues_a_version_1_run_only_when_asking_at_the_anchor(tmp_pa
     learner.update(epochs=1)
 
 
-def test_a_version_2_dataset_requires_one_weight_per_label(tmp_path) -> None:
+def test_a_version_3_dataset_requires_one_weight_per_label(tmp_path) -> None:
     dataset = PreferenceDataset.create(tmp_path, "A", 3, 2, 4, weight_dim=2)
     first = SegmentBatch(np.ones((2, 4, 3), np.float32), np.ones((2, 4, 2), np.float32), np.ones((2, 4, 3), np.float32))
     with pytest.raises(ValueError, match="weights"):

@@ -274,9 +274,7 @@ class PreferenceTrainer:
         if patience > 0 and best is not None:
             model.load_state_dict(best[2])
             best_epoch = best[1]
-            validation = self._validation_scores(
-                (obs0, act0, next0, obs1, act1, next1, labels), val_idx, label_anchors, query_weights
-            )
+            validation = self._validation_scores(tensors, val_idx, label_anchors, query_weights)
         model.eval()
         return FitResult(
             loss=loss_sum / max(n_train, 1),
