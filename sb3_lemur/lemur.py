@@ -311,9 +311,8 @@ class LEMUR:
             self.learner.collect(store, n_queries, step, teachers=[name])
         fits = self.learner.update(teachers=[n for n in names if len(self.learner.datasets[n]) > 0])
         self.last_fit = {n: fit_summary(f) for n, f in fits.items()}
-        refresh = getattr(self.population, "refresh_archive", None)
-        if fits and refresh is not None:
-            refresh()  # PSA compares members with archived policies under the updated rewards
+        if fits and isinstance(self.population, MORLDPopulation) and self.population.weight_adaptation == "psa":
+            self.population.refresh_archive()  # PSA compares members with archived policies under the updated rewards
         if fits and self.config.relabel_all:
             if isinstance(self.population, MORLDPopulation):
                 self.population.relabel_all()  # every member's storage without a shared buffer
@@ -328,8 +327,10 @@ class LEMUR:
 
     def query_store(self) -> Any:
         """Where queries are cut from: the shared buffer, or what the members collected when they do not share one."""
-        collected = getattr(self.population, "collected_store", None)
-        return self.buffer if collected is None else collected()
+        population = self.population
+        if isinstance(population, MORLDPopulation) and getattr(population, "shared_buffer", True) is False:
+            return population.collected_store()
+        return self.buffer
 
     def _segments_available(self) -> bool:
         return len(valid_segment_starts(self.query_store(), self.config.segment_length, self._pad_terminations())[0]) > 0

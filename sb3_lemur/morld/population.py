@@ -529,10 +529,10 @@ class MORLDPopulation:
             "iteration": self.iteration,
             "weights": self.weights.tolist(),
             "member_timesteps": [int(m.num_timesteps) for m in self.members],
-            "copied_size": self.copied_size,
+            "copied_size": getattr(self, "copied_size", 0),
         }
         write_atomically(path / "population.json", json.dumps(state, indent=2))
-        if not self.shared_buffer:  # the members' own storages (the shared one is saved by its owner)
+        if not getattr(self, "shared_buffer", True):  # the members' own storages (the shared one is saved by its owner)
             for index, storage in enumerate(self.storages):
                 save_to_pkl(path / f"storage_{index}.pkl", storage)
         torch_save_atomically(self.archive.entries, path / "archive.pt")
@@ -544,8 +544,9 @@ class MORLDPopulation:
         """
         path = Path(directory)
         state = json.loads((path / "population.json").read_text())
-        self.copied_size = int(state.get("copied_size", self.copied_size))
-        if not self.shared_buffer and all((path / f"storage_{i}.pkl").exists() for i in range(self.pop_size)):
+        self.copied_size = int(state.get("copied_size", getattr(self, "copied_size", 0)))
+        saved = all((path / f"storage_{i}.pkl").exists() for i in range(self.pop_size))
+        if not getattr(self, "shared_buffer", True) and saved:
             for index in range(self.pop_size):
                 storage: RelabelingReplayBuffer = load_from_pkl(path / f"storage_{index}.pkl")
                 storage.device = self.storages[index].device
