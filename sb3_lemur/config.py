@@ -59,7 +59,12 @@ TEACHER_KINDS = ("scripted", "human")
 
 @dataclass
 class PopulationConfig:
-    """MORL/D settings (see :class:`~sb3_lemur.morld.population.MORLDPopulation`)."""
+    """MORL/D settings (see :class:`~sb3_lemur.morld.population.MORLDPopulation`).
+
+    ``transfer_rule``: ``morld`` (MORL/D as published: in the first iteration, a trained member's actor to its untrained
+    neighbours) or ``dominated_full_state`` (the rule before: a dominating neighbour's full learner state to each
+    dominated member after every turn).
+    """
 
     pop_size: int = 6
     exchange_every: int = 10_000
@@ -72,11 +77,18 @@ class PopulationConfig:
     relabel: bool = True
     scalarization: str = "ws"
     engine: str = "sequential"  # or "batched": all members act at once and learn in one fused update (README)
+    transfer_rule: str = "morld"
 
 
 @dataclass
 class MemberConfig:
-    """Hyperparameters of every SAC member (SB3 names; ``critic_learning_rate`` sets the Q learning rate apart)."""
+    """Hyperparameters of every SAC member (SB3 names; ``critic_learning_rate`` sets the Q learning rate apart).
+
+    ``target_entropy_convention``: how continuous-action members read ``target_entropy_scale``. ``morl_generalization``
+    (default): as the MORL-Generalization benchmark's MO-SAC, which the paper runs: the scale sets the discrete target
+    ``scale * log(n_actions)`` and continuous members keep ``-action_dim``; ``scaled``: continuous members use
+    ``-scale * action_dim`` (see :func:`~sb3_lemur.morld.members.make_member`).
+    """
 
     learning_rate: float = 3e-4
     critic_learning_rate: float | None = None
@@ -87,6 +99,7 @@ class MemberConfig:
     train_freq: int = 1
     gradient_steps: int = 1
     target_entropy_scale: float | None = None
+    target_entropy_convention: str = "morl_generalization"
     net_arch: list[int] = field(default_factory=lambda: [256, 256])
 
 
@@ -115,9 +128,11 @@ class LemurConfig:
         keeps only segments of H real steps inside one episode (the earlier behaviour; with ``reward_model.absorbing:
         false`` it is exactly the earlier pipeline)
     :param queries_per_session: M, queries per teacher per feedback session
-    :param total_queries: query budget per teacher (sessions stop when it is spent)
-    :param feedback_interval: MORL steps between feedback sessions (a session starts at the first member-turn boundary
-        after the interval)
+    :param total_queries: query budget per teacher (sessions stop when it is spent); the default is the paper's 3900 =
+        13 sessions of M = 300
+    :param feedback_interval: K, MORL steps between feedback sessions (a session starts at the first member-turn
+        boundary after the interval); the default fits 13 sessions in 7.5e5 steps (0, 60k, ..., 720k), see
+        :func:`~sb3_lemur.preferences.schedule.feedback_schedule`
     :param query_sampler: ``uniform`` or ``entropy``
     :param relabel_all: recompute the whole buffer's cache after each reward update (otherwise lazily at sample time)
     :param eval_episodes: deterministic evaluation episodes per member
@@ -139,8 +154,8 @@ class LemurConfig:
     segment_length: int = 50
     pad_terminations: bool = True
     queries_per_session: int = 300
-    total_queries: int = 5_200
-    feedback_interval: int = 50_000
+    total_queries: int = 3_900
+    feedback_interval: int = 60_000
     query_sampler: str = "uniform"
     relabel_all: bool = False
     eval_episodes: int = 1
@@ -259,6 +274,10 @@ def _validate(config: LemurConfig, where: str) -> None:
         raise ConfigError(f"{where}: query_sampler {config.query_sampler!r} is unknown: use 'uniform' or 'entropy'")
     if config.population.weight_adaptation not in ("psa", None):
         raise ConfigError(f"{where}: population.weight_adaptation must be 'psa' or null")
+    if config.member.target_entropy_convention not in ("morl_generalization", "scaled"):
+        raise ConfigError(f"{where}: member.target_entropy_convention must be 'morl_generalization' or 'scaled'")
+    if config.population.transfer_rule not in ("morld", "dominated_full_state"):
+        raise ConfigError(f"{where}: population.transfer_rule must be 'morld' or 'dominated_full_state'")
     if config.population.scalarization not in ("ws", "tchebycheff"):
         raise ConfigError(f"{where}: population.scalarization must be 'ws' or 'tchebycheff'")
     if config.population.engine not in ("sequential", "batched"):

@@ -8,7 +8,8 @@ import pytest
 import yaml
 
 from sb3_lemur import experiment
-from sb3_lemur.config import load_zoo_config
+from sb3_lemur.config import configured_envs, load_zoo_config
+from sb3_lemur.preferences.schedule import feedback_schedule, labels_spent
 
 EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 FILES = sorted(EXPERIMENTS.glob("*.yml"))
@@ -72,8 +73,8 @@ def test_the_ablations_vary_what_they_claim():
     assert all(len({t.eps for t in cfg.teachers}) == 1 and weights(cfg) == [[0.6, 0.4], [0.4, 0.6]] for _, cfg in c.values())
 
     c = configs(EXPERIMENTS / "ablation_query_budget.yml")
-    assert sorted(cfg.total_queries for _, cfg in c.values()) == [260, 1300, 2600, 5200]
-    assert all(cfg.queries_per_session == min(300, cfg.total_queries) for _, cfg in c.values())
+    assert sorted(cfg.total_queries for _, cfg in c.values()) == [260, 1300, 2600, 3900, 5200]
+    assert all(cfg.queries_per_session * 13 == cfg.total_queries for _, cfg in c.values())
 
     c = configs(EXPERIMENTS / "ablation_query_length.yml")
     assert sorted(cfg.segment_length for _, cfg in c.values()) == [1, 35, 50]
@@ -112,11 +113,11 @@ def test_the_small_file_runs_every_ablation_at_a_small_budget():
     # the same runs, except that the query budgets are scaled to the small budget (and named by their value)
     budgets = {name for name in small if name.startswith("query_budget.")}
     assert set(small) - budgets == {name for name in expected if not name.startswith("query_budget.")}
-    assert sorted(small[name][1].total_queries for name in budgets) == [45, 225, 450, 900]
+    assert sorted(small[name][1].total_queries for name in budgets) == [60, 300, 600, 900, 1200]
     for name, (run, cfg) in small.items():
         assert run.seeds == (0,) and run.env == CHEETAH
         assert cfg.n_timesteps == 20_000 and cfg.population.exchange_every == 2500 and cfg.feedback_interval == 5000
-        assert cfg.member.batch_size == 256 and cfg.total_queries <= 900
+        assert cfg.member.batch_size == 256 and cfg.total_queries <= 1200
         assert cfg.explorer_steps == (0 if name == "components.no_pretraining" else 5000)
         assert all(t.start_step < cfg.n_timesteps for t in cfg.teachers)
         assert all(step < cfg.n_timesteps for t in cfg.teachers for step, _ in t.schedule)
@@ -132,3 +133,122 @@ def test_dry_run_prints_every_run_and_touches_nothing(tmp_path, capsys):
             assert f"{level}_{algo}" in out
     assert out.count(" start ") == 6 * 5 and "--algo oracle" in out and "-params teachers:[" in out
     assert not log.exists()
+
+
+# ---------------------------------------------------------------------- the query schedule (paper: 13 sessions of M)
+
+
+@pytest.mark.parametrize("env", [e for e in configured_envs("lemur") if not e.startswith("mo-two-goal-point")])
+def test_a_default_run_spends_13_sessions_of_m_per_teacher(env):
+    config = load_zoo_config("lemur", env)
+    sessions = feedback_schedule(config)
+    assert [s.queries for s in sessions] == [config.queries_per_session] * 13
+    assert labels_spent(config) == config.total_queries == 13 * config.queries_per_session
+    assert sessions[0].step == 0 and sessions[-1].step < config.n_timesteps
+    if env == CHEETAH:
+        assert config.total_queries == 3900 and config.feedback_interval == 60_000  # Figure 3's default
+
+
+@pytest.mark.parametrize("path", [EXPERIMENTS / "ablation_query_budget.yml", SMALL], ids=lambda p: p.name)
+def test_every_budget_arm_spends_exactly_its_budget_over_online_sessions(path):
+    arms = {name: cfg for name, (_, cfg) in configs(path).items() if "queries_" in name}
+    assert len(arms) == 5
+    for name, cfg in arms.items():
+        budget = int(name.rsplit("queries_", 1)[1])
+        sessions = feedback_schedule(cfg)
+        assert labels_spent(cfg) == cfg.total_queries == budget, name
+        assert len(sessions) > 1 and len({s.queries for s in sessions}) == 1, name  # spread evenly, not all at once
+
+
+def test_the_schedule_matches_lemurs_loop_without_pretraining():
+    config = load_zoo_config("lemur", CHEETAH, overrides=["explorer_steps:0"])
+    sessions = feedback_schedule(config)
+    assert sessions[0].step == config.population.exchange_every and len(sessions) == 13
+
+
+# ---------------------------------------------------------------------- each ablation varies one thing
+
+
+def flatten(value, prefix=""):
+    if isinstance(value, dict):
+        items = {}
+        for key, inner in value.items():
+            items.update(flatten(inner, f"{prefix}{key}."))
+        return items
+    return {prefix.rstrip("."): value}
+
+
+# What each family's runs may change against the default config of their algo and env (one thing: a teacher panel
+# comes with its reference point; a budget with its per-session share).
+VARIED = {
+    "components": [set(), {"population.shared_buffer"}, {"population.relabel"}, {"explorer_steps"}],
+    "label_noise": [{"teachers"}],
+    "query_budget": [{"total_queries", "queries_per_session"}, set()],
+    "query_length": [{"segment_length"}, set()],
+    "query_sampling": [{"query_sampler"}, set()],
+    "reward_model": [{"reward_model.kind"}, set()],
+    "conflict": [{"teachers"}, set()],
+    "overlapping": [{"teachers"}],
+    "more_teachers": [{"teachers", "ref_point"}],
+    "teacher_added": [{"teachers", "ref_point"}],
+    "nonstationary": [{"teachers"}],
+}
+
+
+@pytest.mark.parametrize("path", ABLATIONS, ids=lambda p: p.name)
+def test_each_ablation_run_varies_one_thing_against_the_default(path):
+    family = path.stem.removeprefix("ablation_")
+    for name, (run, cfg) in configs(path).items():
+        default = flatten(load_zoo_config(run.algo, run.env).to_dict())
+        changed = {key for key, value in flatten(cfg.to_dict()).items() if default.get(key) != value}
+        assert changed in VARIED[family], (name, changed)
+
+
+# ---------------------------------------------------------------------- baselines under LEMUR's budget (Appendix F)
+
+
+@pytest.mark.parametrize("env", configured_envs("lemur"))
+def test_pbmorl_asks_as_many_queries_per_teacher_and_session_as_lemur(env):
+    lemur = load_zoo_config("lemur", env)
+    for algo in ("pbmorl_naive", "pbmorl_utilitarian"):
+        config = load_zoo_config(algo, env)
+        assert (config.queries_per_session, config.total_queries, config.feedback_interval) == (
+            lemur.queries_per_session, lemur.total_queries, lemur.feedback_interval,
+        )  # fmt: skip
+
+
+@pytest.mark.parametrize("env", configured_envs("moral"))
+def test_morals_active_queries_fit_its_morl_stage(env):
+    config = load_zoo_config("moral", env)
+    assert config.n_timesteps // config.moral.query_interval >= config.moral.active_queries
+
+
+def test_morals_stage_2_sac_uses_appendix_f_settings():
+    from types import SimpleNamespace
+
+    from gymnasium import spaces
+
+    from sb3_lemur.baselines.moral import MORAL
+
+    moral = MORAL.__new__(MORAL)
+    moral.config = load_zoo_config("moral", CHEETAH)
+    moral.env = SimpleNamespace(action_space=spaces.Box(-1, 1, (6,)))
+    kwargs = moral._member_kwargs()
+    assert kwargs["learning_rate"] == 3e-4 and kwargs["batch_size"] == 256  # the paper's MORAL stage-2 table
+    assert "critic_learning_rate" not in kwargs and "target_entropy_scale" not in kwargs
+    assert load_zoo_config("lemur", CHEETAH).member.batch_size == 1024  # LEMUR's members differ
+
+
+# ---------------------------------------------------------------------- evaluation protocol
+
+
+@pytest.mark.parametrize("env", ["mo-halfcheetah-v5", "mo-hopper-v5", "mo-metaworld-drawer-close-v3"])
+def test_mujoco_evaluates_5_episodes_per_member(env):
+    assert load_zoo_config("lemur", env).eval_episodes == 5
+
+
+def test_every_reference_point_says_why():
+    lines = (Path(__file__).resolve().parent.parent / "zoo_configs" / "lemur.yml").read_text().splitlines()
+    ref_lines = [line for line in lines if line.strip().startswith("ref_point:")]
+    assert len(ref_lines) == len([e for e in configured_envs("lemur") if e != "mo-two-goal-point-discrete-v0"])
+    assert all("#" in line and len(line.split("#", 1)[1].strip()) > 20 for line in ref_lines), ref_lines

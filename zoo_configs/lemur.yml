@@ -7,10 +7,10 @@ default: &default
   buffer_size: !!float 1e6
   segment_length: 50                # H
   queries_per_session: 300          # M per teacher and session
-  total_queries: 5200               # per-teacher budget (not in the paper's tables: our choice, the top of its ablation range)
-  feedback_interval: 50000          # not in the paper's tables: our choice (15 online sessions over 7.5e5 steps)
+  total_queries: 3900               # per-teacher budget: Figure 3's default (13 sessions of M = 300)
+  feedback_interval: 60000          # K: 13 sessions at MORL steps 0, 60k, ..., 720k of 7.5e5 (sb3_lemur/preferences/schedule.py)
   query_sampler: uniform
-  eval_episodes: 1
+  eval_episodes: 5                  # deterministic episodes per member and evaluation (MetaWorld: each draws a task variation)
   checkpoint_freq: 50000
   explorer:
     learning_rate: !!float 3e-4
@@ -48,26 +48,27 @@ mo-halfcheetah-v5:
   teachers:
     - {name: A, weights: [0.6, 0.4]}
     - {name: B, weights: [0.4, 0.6]}
-  ref_point: [-300.0, -300.0]       # our choice, below a random policy's teacher returns (about -140)
+  ref_point: [-300.0, -300.0]       # our choice: below a random policy's teacher returns (about -140), so every policy counts
 
 mo-hopper-v5:
   <<: *default
   explorer_steps: !!float 8e4
   queries_per_session: 500
+  total_queries: 6500               # 13 sessions of M = 500 (the paper states 3900 = 13 x 300 for MO-Cheetah only); K = 60k
   reward_model: {kind: weight_conditioned, hidden_sizes: [256, 256], learning_rate: !!float 3e-4, batch_size: 64, kappa: 30.0, epochs_first: 100, epochs_update: 30}
   member: {learning_rate: !!float 3e-4, critic_learning_rate: !!float 1e-4, batch_size: 1024, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}
   teachers:
     - {name: A, weights: [0.8, 0.1, 0.1]}
     - {name: B, weights: [0.3, 0.5, 0.2]}
-  ref_point: [-100.0, -100.0]
+  ref_point: [-100.0, -100.0]       # our choice: below every teacher return measured (random policy, 5 episodes: 13 to 38)
 
 mo-lunar-lander-v3:
   <<: *default
   n_timesteps: !!float 1e5
   explorer_steps: !!float 5e4
   queries_per_session: 200
-  total_queries: 2000
-  feedback_interval: 10000
+  total_queries: 2600               # 13 sessions of M = 200
+  feedback_interval: 5000           # K: 13 sessions at 0, 5k, ..., 60k of 1e5 (a turn is 5000 steps, so K is a multiple)
   reward_model: {kind: weight_conditioned, hidden_sizes: [256, 256], learning_rate: !!float 5e-4, batch_size: 64, kappa: 30.0, epochs_first: 100, epochs_update: 30}
   population: {pop_size: 6, exchange_every: 5000, update_passes: 10, neighborhood_size: 2, weight_adaptation: psa, delta: 0.1, transfer: true, shared_buffer: true, relabel: true, scalarization: ws}
   member: {learning_rate: !!float 5e-5, batch_size: 512, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}   # discrete SAC: one learning rate
@@ -76,17 +77,18 @@ mo-lunar-lander-v3:
   teachers:
     - {name: A, weights: [0.6, 0.3, 0.05, 0.05]}
     - {name: B, weights: [0.6, 0.05, 0.3, 0.05]}
-  ref_point: [-150.0, -150.0]
+  ref_point: [-150.0, -150.0]       # our choice: inside a random policy's range (5 episodes: -175 to -76), so crashing adds no volume
 
 mo-metaworld-drawer-close-v3:
   <<: *default
   n_timesteps: !!float 5e5
+  feedback_interval: 40000          # K: 13 sessions of M = 300 (3900 labels) at 0, 40k, ..., 480k of 5e5
   reward_model: {kind: weight_conditioned, hidden_sizes: [256, 256], learning_rate: !!float 1.5e-4, batch_size: 64, kappa: 30.0, epochs_first: 100, epochs_update: 30}
   member: {learning_rate: !!float 1e-4, critic_learning_rate: !!float 1e-4, batch_size: 512, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}
   teachers:
     - {name: A, weights: [0.6, 0.4]}
     - {name: B, weights: [0.4, 0.6]}
-  ref_point: [-100.0, -100.0]
+  ref_point: [-100.0, -100.0]       # our choice: below a random policy's teacher returns (5 episodes: -40 to 480)
 
 # The small shipped env: a real two-teacher trade-off in a couple of minutes on 2 CPU cores.
 mo-two-goal-point-v0: &two_goal_point
@@ -99,6 +101,7 @@ mo-two-goal-point-v0: &two_goal_point
   total_queries: 300
   feedback_interval: 2000
   checkpoint_freq: 2000
+  eval_episodes: 1                  # a start within +-0.05 of a fixed point: one deterministic episode per member (kept fast)
   explorer: {learning_rate: !!float 1e-3, batch_size: 64, learning_starts: 200, net_arch: [64, 64]}
   reward_model: {kind: weight_conditioned, hidden_sizes: [64, 64], learning_rate: !!float 1e-3, batch_size: 64, kappa: 30.0, epochs_first: 50, epochs_update: 20}
   population: {pop_size: 3, exchange_every: 1000, update_passes: 10, neighborhood_size: 2, weight_adaptation: psa, delta: 0.1, transfer: true, shared_buffer: true, relabel: true, scalarization: ws}
@@ -106,7 +109,7 @@ mo-two-goal-point-v0: &two_goal_point
   teachers:
     - {name: A, weights: [0.8, 0.2]}
     - {name: B, weights: [0.2, 0.8]}
-  ref_point: [-200.0, -200.0]
+  ref_point: [-200.0, -200.0]       # our choice: about a random policy's teacher returns (5 episodes: -219 to -122)
 
 # Its discrete-action twin (9 velocities): SAC-discrete members, for the discrete paths (Envelope, SAC-discrete) in tests.
 mo-two-goal-point-discrete-v0:

@@ -7,6 +7,7 @@ from typing import Any
 
 MODEL_KINDS = ("weight_conditioned", "ensemble")
 CONDITIONINGS = ("anchor", "member_weight")
+LABEL_WEIGHTS = ("dirichlet", "anchor")
 
 
 @dataclass
@@ -18,7 +19,12 @@ class RewardModelConfig:
     :param hidden_sizes: hidden layer widths
     :param learning_rate: Adam learning rate
     :param batch_size: queries per gradient step
-    :param kappa: Dirichlet concentration of the training-time conditioning weights, w ~ Dir(kappa * anchor)
+    :param kappa: Dirichlet concentration of the query weights, w ~ Dir(kappa * anchor)
+    :param label_weights: where the teachers' labels come from (weight-conditioned kind only). ``"dirichlet"`` (the
+        paper's Appendix E, default): each query is asked at its own w ~ Dir(kappa * anchor), the dataset records w, and
+        the Bradley-Terry logit is ``w . sum_t f(s_t, a_t, w)`` with that w. ``"anchor"`` (the behaviour before it):
+        every query is asked at the anchor; training conditions on fresh Dirichlet draws and projects on the anchor, so
+        the draw carries no label information
     :param ensemble_size: members of the ``"ensemble"`` kind
     :param conditioning: what the model is conditioned on when relabelling: ``"anchor"`` (default; the output depends on
         the transition and model version only, so the buffer caches it) or ``"member_weight"`` (the sampling member's
@@ -33,6 +39,10 @@ class RewardModelConfig:
         embedding in place of the step's inputs) and shift the vector reward the policies optimise so that the absorbing
         state is worth zero; False is the earlier behaviour (no absorbing reward, no shift; padded steps, if any, count
         zero in the Bradley-Terry returns)
+    :param validation_fraction: share of each teacher's labels held out of training and scored after every epoch
+        (validation loss and accuracy are logged per fit); 0 trains on every label
+    :param early_stopping_patience: with a validation share, stop a fit once the validation loss has not improved for
+        this many epochs and keep the best epoch's parameters; 0 runs every epoch and keeps the last
     """
 
     kind: str = "weight_conditioned"
@@ -40,6 +50,7 @@ class RewardModelConfig:
     learning_rate: float = 2.5e-4
     batch_size: int = 64
     kappa: float = 30.0
+    label_weights: str = "dirichlet"
     ensemble_size: int = 3
     conditioning: str = "anchor"
     normalize_inputs: bool = True
@@ -48,16 +59,26 @@ class RewardModelConfig:
     epochs_first: int = 100
     epochs_update: int = 30
     absorbing: bool = True
+    validation_fraction: float = 0.0
+    early_stopping_patience: int = 0
 
     def __post_init__(self) -> None:
         if self.kind not in MODEL_KINDS:
             raise ValueError(f"reward model kind {self.kind!r} is unknown: use one of {list(MODEL_KINDS)}")
         if self.conditioning not in CONDITIONINGS:
             raise ValueError(f"conditioning {self.conditioning!r} is unknown: use one of {list(CONDITIONINGS)}")
+        if self.label_weights not in LABEL_WEIGHTS:
+            raise ValueError(f"label_weights {self.label_weights!r} is unknown: use one of {list(LABEL_WEIGHTS)}")
         if self.kind == "ensemble" and self.conditioning != "anchor":
             raise ValueError("the ensemble reward model is unconditioned: set conditioning='anchor'")
         if self.kappa <= 0 or self.batch_size < 1 or self.learning_rate <= 0:
             raise ValueError("kappa, batch_size and learning_rate must be positive")
+        if not 0.0 <= self.validation_fraction < 1.0:
+            raise ValueError(f"validation_fraction is a share of the labels in [0, 1), got {self.validation_fraction}")
+        if self.early_stopping_patience < 0:
+            raise ValueError(
+                f"early_stopping_patience is a number of epochs >= 0 (0: off), got {self.early_stopping_patience}"
+            )
         self.hidden_sizes = [int(h) for h in self.hidden_sizes]
 
     def to_dict(self) -> dict[str, Any]:
