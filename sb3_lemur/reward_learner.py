@@ -134,7 +134,7 @@ class PreferenceRewardLearner:
         self.fit_sizes[name] = 0
         self.vector_reward.add_teacher(model)
         if is_asynchronous(teacher):
-            teacher.attach(dataset)  # type: ignore[attr-defined]
+            teacher.attach(self.datasets[name])  # type: ignore[attr-defined]
             self.vector_reward.set_muted(name, True)  # no reward component before the first fit
         return model
 
