@@ -33,6 +33,7 @@ from sb3_lemur.preferences.segments import valid_segment_starts
 from sb3_lemur.preferences.teachers import ScriptedTeacher, Teacher, TeacherPanel, WeightSchedule
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
+from sb3_lemur.reward_models.training import FitResult
 
 CHECKPOINT = "checkpoint"
 # LEMUR's pipeline and the baselines that differ from it only in how the teachers' signals are aggregated.
@@ -57,6 +58,31 @@ def build_teacher(config: TeacherConfig, seed: int, human: HumanConfig | None = 
     if config.eps is not None:
         teacher.eps = float(config.eps)
     return teacher
+
+
+def evaluation_protocol(config: LemurConfig) -> dict[str, Any]:
+    """How ``results.json``'s returns were measured: episodes per member, and which figures are discounted.
+
+    :param config: the run's configuration
+    """
+    return {
+        "eval_episodes": config.eval_episodes,
+        "returns_discounted": {"front": False, "hypervolume": False, "front_discounted": True,
+                               "hypervolume_discounted": True},
+        "gamma": config.member.gamma,
+    }  # fmt: skip
+
+
+def fit_summary(fit: FitResult) -> dict[str, Any]:
+    """What a run keeps of one reward-model fit (logged, checkpointed): training and validation loss and accuracy.
+
+    :param fit: the fit's result
+    """
+    return {
+        "loss": fit.loss, "accuracy": fit.accuracy, "queries": fit.n_queries, "validation_loss": fit.validation_loss,
+        "validation_accuracy": fit.validation_accuracy, "validation_queries": fit.n_validation,
+        "best_epoch": fit.best_epoch, "epochs": fit.epochs,
+    }  # fmt: skip
 
 
 def _without_nan(value: Any) -> Any:
@@ -168,7 +194,8 @@ class LEMUR:
             learning_rate=config.explorer.learning_rate,
             learning_starts=config.explorer.learning_starts,
             policy_kwargs=dict(net_arch=config.explorer.net_arch),
-            replay_buffer_kwargs=dict(relabel=config.population.relabel, scalarization=config.population.scalarization),
+            # Pre-training always relabels its k-NN reward; ``population.relabel`` applies to the MORL stage only.
+            replay_buffer_kwargs=dict(relabel=True, scalarization=config.population.scalarization),
             device=config.device,
             verbose=0,
         )  # fmt: skip
@@ -280,7 +307,7 @@ class LEMUR:
         else:
             assert self.learner is not None
             self.learner.add_teacher(teacher)
-            if self.buffer.size() >= self.config.segment_length:
+            if self.query_store().size() >= self.config.segment_length:
                 self._feedback([teacher.name], step)
         if self.population is not None:
             self.population.teacher_names = list(self.active)
@@ -363,8 +390,9 @@ class LEMUR:
         # A human teacher's queries still waiting for an answer count against the budget: the queue never outgrows it.
         due = {n: min(self.config.queries_per_session, budget - used[n] - self.learner.outstanding(n)) for n in names}
         due = {n: q for n, q in due.items() if q > 0}
+        store = self.query_store()
         for name, n_queries in due.items():
-            self.learner.collect(self.buffer, n_queries, step, teachers=[name])
+            self.learner.collect(store, n_queries, step, teachers=[name])
         waiting = set(self.learner.asynchronous_teachers())
         refit = self.config.human.refit_labels
         fits = self.learner.update(
@@ -373,9 +401,14 @@ class LEMUR:
                 if len(self.learner.datasets[n]) > 0 and (n not in waiting or self.learner.new_labels(n) >= refit)
             ]
         )  # fmt: skip
-        self.last_fit.update({n: {"loss": f.loss, "accuracy": f.accuracy, "queries": f.n_queries} for n, f in fits.items()})
+        self.last_fit.update({n: fit_summary(f) for n, f in fits.items()})
+        if fits and isinstance(self.population, MORLDPopulation) and self.population.weight_adaptation == "psa":
+            self.population.refresh_archive()  # PSA compares members with archived policies under the updated rewards
         if fits and self.config.relabel_all:
-            self.buffer.relabel_all()
+            if isinstance(self.population, MORLDPopulation):
+                self.population.relabel_all()  # every member's storage without a shared buffer
+            else:
+                self.buffer.relabel_all()
         self.sessions += 1
         self.last_feedback_step = step
 
@@ -383,8 +416,15 @@ class LEMUR:
         """Whether query segments may end in termination (padded with the absorbing state)."""
         return self.config.pad_terminations and self.pads_terminations
 
+    def query_store(self) -> Any:
+        """Where queries are cut from: the shared buffer, or what the members collected when they do not share one."""
+        population = self.population
+        if isinstance(population, MORLDPopulation) and getattr(population, "shared_buffer", True) is False:
+            return population.collected_store()
+        return self.buffer
+
     def _segments_available(self) -> bool:
-        return len(valid_segment_starts(self.buffer, self.config.segment_length, self._pad_terminations())[0]) > 0
+        return len(valid_segment_starts(self.query_store(), self.config.segment_length, self._pad_terminations())[0]) > 0
 
     def _budget_left(self) -> bool:
         learner = self.learner
@@ -425,6 +465,7 @@ class LEMUR:
             )  # fmt: skip
         if member.target_entropy_scale is not None:
             member_kwargs["target_entropy_scale"] = member.target_entropy_scale
+            member_kwargs["target_entropy_convention"] = member.target_entropy_convention
         return member_kwargs
 
     def _make_population(self) -> MORLDPopulation:
@@ -446,7 +487,7 @@ class LEMUR:
             env, self.reward, self.eval_env, pop_size=1 if single else pop.pop_size, storage=self.buffer,
             exchange_every=pop.exchange_every, update_passes=pop.update_passes, neighborhood_size=pop.neighborhood_size,
             weight_adaptation=None if single else pop.weight_adaptation, delta=pop.delta,
-            transfer=pop.transfer and not single, shared_buffer=pop.shared_buffer,
+            transfer=pop.transfer and not single, transfer_rule=pop.transfer_rule, shared_buffer=pop.shared_buffer,
             weight_init="mean" if single else "spread", objective_names=self._objective_names(),
             relabel=pop.relabel, scalarization=pop.scalarization, eval_episodes=config.eval_episodes, gamma=member.gamma,
             teacher_weights=self.ground_truth_weights(0), teacher_names=list(self.active), ref_point=ref,
@@ -486,6 +527,11 @@ class LEMUR:
             if self.population is None:
                 self._pre_morl_stage()
                 self.explorer = None  # its buffer lives on in the population
+                if self.buffer.relabel != config.population.relabel:
+                    # relabel: false (the ablation) freezes the MORL stage's learned rewards at insertion; the
+                    # pre-training transitions get theirs frozen at first use (their k-NN values are dropped).
+                    self.buffer.relabel = config.population.relabel
+                    self.buffer.cache_versions.fill(-1)
                 self.population = self._make_population()
             # Stage 1: the first feedback session (and for teachers that joined while the run was down).
             if self.learner is not None and self.last_feedback_step is None and self._segments_available():
@@ -545,6 +591,10 @@ class LEMUR:
         for name, fit in self.last_fit.items():
             logger.record(f"reward/{name}_loss", fit["loss"])
             logger.record(f"reward/{name}_accuracy", fit["accuracy"])
+            if fit.get("validation_queries"):
+                logger.record(f"reward/{name}_val_loss", fit["validation_loss"])
+                logger.record(f"reward/{name}_val_accuracy", fit["validation_accuracy"])
+                logger.record(f"reward/{name}_best_epoch", fit["best_epoch"])
         logger.record("reward/feedback_sessions", self.sessions)
         self.last_alignment = self.alignment()
         if self.last_alignment is not None:
@@ -610,6 +660,7 @@ class LEMUR:
             "weights": report.get("weights"),
             "reward_alignment": None if alignment is None else {k: alignment[k] for k in ALIGNMENT_KEYS},
             "success_rate": report.get("success_rate"),
+            **evaluation_protocol(self.config),
             **self._extra_results(),
         }  # fmt: skip
 

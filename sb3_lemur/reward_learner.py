@@ -14,9 +14,9 @@ from sb3_lemur.atomic_io import torch_save_atomically
 from sb3_lemur.preferences.datasets import SEGMENT_FIELDS, PreferenceDataset
 from sb3_lemur.preferences.query_sampling import QuerySampler, UniformQuerySampler
 from sb3_lemur.preferences.segments import EpisodeStore, SegmentBatch
-from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
+from sb3_lemur.preferences.teachers import Teacher, TeacherPanel, ask_teacher
 from sb3_lemur.reward_models.config import RewardModelConfig
-from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
+from sb3_lemur.reward_models.teacher_model import DIRICHLET_FLOOR, TeacherRewardModel
 from sb3_lemur.reward_models.training import FitResult, PreferenceData, PreferenceTrainer
 from sb3_lemur.reward_models.vector_reward import VectorRewardModel, load_teacher_model, save_teacher_model
 
@@ -128,16 +128,13 @@ class PreferenceRewardLearner:
                 self.observation_space, self.action_space, teacher.anchor, config or self.config, teacher_name=name
             ).to(self.device)
         model.eval()
-        dataset = PreferenceDataset.open_or_create(
-            self.data_dir / name, name, model.obs_dim, model.action_dim, self.segment_length
-        )
-        self.datasets[name] = dataset
+        self.datasets[name] = self.open_dataset(name, model)
         self.trainers[name] = PreferenceTrainer(model, np.random.default_rng(int(trainer_seed)))
         self.fitted[name] = False
         self.fit_sizes[name] = 0
         self.vector_reward.add_teacher(model)
         if is_asynchronous(teacher):
-            teacher.attach(dataset)  # type: ignore[attr-defined]
+            teacher.attach(self.datasets[name])  # type: ignore[attr-defined]
             self.vector_reward.set_muted(name, True)  # no reward component before the first fit
         return model
 
@@ -175,6 +172,37 @@ class PreferenceRewardLearner:
         probabilities = model.preference_probabilities(tensors(first), tensors(second), 8, np.random.default_rng(0))
         return probabilities.mean(0).cpu().numpy()
 
+    def open_dataset(self, name: str, model: TeacherRewardModel) -> PreferenceDataset:
+        """Open (or create) a teacher's dataset, recording the weight of every label (format version 2).
+
+        A dataset written without label weights (version 1: every label at the anchor) still opens, but only for a model
+        that asks at the anchor (``label_weights: anchor``); it keeps being written without weights.
+
+        :param name: the teacher's name
+        :param model: its reward model (sizes the records)
+        """
+        directory = self.data_dir / name
+        weight_dim = model.native_dim
+        if not model.learns_from_query_weights and PreferenceDataset.exists(directory):
+            weight_dim = PreferenceDataset.open(directory).weight_dim or 0
+        return PreferenceDataset.open_or_create(
+            directory, name, model.obs_dim, model.action_dim, self.segment_length, weight_dim=weight_dim
+        )
+
+    def query_weights(self, name: str, n_queries: int) -> np.ndarray | None:
+        """The weights teacher ``name``'s next queries are asked at: (n, d) draws w ~ Dirichlet(kappa * anchor) from the
+        run's query generator when its model learns from query weights, else None (asked at the anchor).
+
+        :param name: the teacher
+        :param n_queries: how many
+        """
+        model = self.model(name)
+        if not model.learns_from_query_weights:
+            return None
+        anchor = np.asarray(self.panel[name].anchor, dtype=np.float64).reshape(-1)
+        alpha = np.maximum(model.config.kappa * anchor, DIRICHLET_FLOOR)
+        return self.query_rng.dirichlet(alpha, size=n_queries).astype(np.float32)
+
     def rng_states(self) -> dict[str, dict]:
         """Bit-generator states of the per-teacher trainers (for checkpoints)."""
         return {name: trainer.rng.bit_generator.state for name, trainer in self.trainers.items()}
@@ -199,9 +227,11 @@ class PreferenceRewardLearner:
             dataset = self.datasets[name]
             model = self.fitted_model(name)
             first, second = self.query_sampler.sample_pairs(store, n_queries, self.segment_length, self.query_rng, model)
+            weights = self.query_weights(name, n_queries)
             if is_asynchronous(teacher):
-                # A human answers later, in the browser: the queries are recorded and the session goes on.
-                ids = teacher.enqueue(first, second, step)  # type: ignore[attr-defined]
+                # A human answers later, in the browser: the queries are recorded (with the weight each is asked at)
+                # and the session goes on.
+                ids = teacher.enqueue(first, second, step, weight=weights)  # type: ignore[attr-defined]
                 predictions = self.predict_preferences(name, first, second)
                 if predictions is not None:
                     teacher.set_predictions(dict(zip(ids, predictions.tolist())))  # type: ignore[attr-defined]
@@ -211,8 +241,11 @@ class PreferenceRewardLearner:
             answered = 0
             for begin in range(0, n_queries, chunk):
                 part = np.arange(begin, min(begin + chunk, n_queries))
-                labels = teacher.label(first[part], second[part], step)
-                answered += dataset.append(first[part], second[part], labels, step)
+                asked = None if weights is None else weights[part]
+                labels, used = ask_teacher(teacher, first[part], second[part], step, asked)
+                answered += dataset.append(
+                    first[part], second[part], labels, step, weights=used if dataset.weight_dim else None
+                )
             reports[name] = FeedbackReport(asked=n_queries, answered=answered, total=len(dataset))
         return reports
 

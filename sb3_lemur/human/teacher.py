@@ -104,6 +104,7 @@ class HumanTeacher:
     """
 
     asynchronous = True
+    answers_at_weight = False  # a person answers at their own preferences (the anchor), whatever weight is asked
 
     def __init__(
         self,
@@ -329,12 +330,16 @@ class HumanTeacher:
                 "weight_used": None if self.anchor is None else [float(w) for w in self.anchor],
             }
             if not skip and self.dataset is not None:
+                used = None
+                if self.dataset.weight_dim:  # a person answers at their anchor: that is the weight the label records
+                    used = np.asarray(self.anchor, dtype=np.float32).reshape(1, -1)
                 self.dataset.append(
                     query.batch("0"),
                     query.batch("1"),
                     np.array([float(label)]),
                     int(self.current_step),
                     np.array([query_id]),
+                    weights=used,
                 )
             if self.log is not None:
                 self.log.add_event(event)

@@ -22,7 +22,8 @@ ENGINES = ("sequential", "batched")
 # Member options (make_member / SAC keyword arguments) whose effect the fused update reproduces.
 BATCHED_MEMBER_OPTIONS = {
     "learning_rate", "critic_learning_rate", "batch_size", "gamma", "tau", "learning_starts", "train_freq",
-    "gradient_steps", "target_entropy_scale", "target_entropy", "ent_coef", "policy_kwargs", "device", "seed", "verbose",
+    "gradient_steps", "target_entropy_scale", "target_entropy_convention", "target_entropy", "ent_coef", "policy_kwargs",
+    "device", "seed", "verbose",
     "buffer_size", "policy", "replay_buffer_class", "replay_buffer_kwargs", "stats_window_size", "tensorboard_log",
     # MemberSAC's options: the learning rate and the init are fused; the delayed actor and the vector critic only at
     # their defaults (UNFUSED_AT_DEFAULT).

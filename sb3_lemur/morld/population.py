@@ -17,6 +17,7 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
+from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_lemur.atomic_io import torch_save_atomically, write_atomically
@@ -43,6 +44,9 @@ class PopulationProgress(BaseCallback):
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)
         return True
+
+
+TRANSFER_RULES = ("morld", "dominated_full_state")
 
 
 class MORLDPopulation:
@@ -75,6 +79,9 @@ class MORLDPopulation:
     :param shared_buffer: False gives each member its own storage (the ablation; pre-filled with a copy of
         ``storage``'s transitions when one is given)
     :param relabel: False computes rewards once at insertion (the ablation)
+    :param transfer_rule: ``"morld"`` (default: MORL/D's, the trained member's actor to its untrained neighbours during
+        the first iteration) or ``"dominated_full_state"`` (a dominating neighbour's full learner state to each
+        dominated member after every turn), see :meth:`transfer_weights`
     :param scalarization: ``"ws"`` or ``"tchebycheff"``
     :param eval_episodes: deterministic episodes per member evaluation
     :param gamma: discount of the members and of the discounted figures
@@ -109,6 +116,7 @@ class MORLDPopulation:
         transfer: bool = True,
         shared_buffer: bool = True,
         relabel: bool = True,
+        transfer_rule: str = "morld",
         scalarization: str = "ws",
         eval_episodes: int = 1,
         gamma: float = 0.99,
@@ -140,6 +148,9 @@ class MORLDPopulation:
         self.weight_adaptation = weight_adaptation
         self.delta = delta
         self.transfer = transfer
+        if transfer_rule not in TRANSFER_RULES:
+            raise ValueError(f"transfer_rule {transfer_rule!r} is unknown: use one of {', '.join(TRANSFER_RULES)}")
+        self.transfer_rule = transfer_rule
         self.shared_buffer = shared_buffer
         self.eval_episodes = eval_episodes
         self.gamma = gamma
@@ -168,6 +179,9 @@ class MORLDPopulation:
             )  # fmt: skip
         storage.set_reward_function(reward_function)
         self.storages = [storage] if shared_buffer else [self._copy_storage(storage) for _ in range(pop_size)]
+        # Without sharing, ``storage`` keeps the pre-training data and the members' copies grow apart from it.
+        self.source_storage = storage
+        self.copied_size = storage.size()
         kwargs = dict(member_kwargs or {})
         kwargs.setdefault("gamma", gamma)
         # SB3 counts learning_starts in a member's own steps; here it counts transitions in the shared buffer.
@@ -240,8 +254,26 @@ class MORLDPopulation:
 
     @property
     def storage(self) -> RelabelingReplayBuffer:
-        """The shared storage (the first one without sharing): queries are cut from it."""
+        """The shared storage (the first one without sharing)."""
         return self.storages[0]
+
+    def collected_store(self) -> Any:
+        """What queries are cut from: the shared storage, or without sharing the pre-training data once plus what each
+        member collected in its own storage (a :class:`~sb3_lemur.morld.collected.UnionEpisodeStore` snapshot)."""
+        if self.shared_buffer:
+            return self.storages[0]
+        from sb3_lemur.morld.collected import UnionEpisodeStore, added_positions
+        from sb3_lemur.preferences.segments import chronological_positions
+
+        source = self.source_storage
+        parts = [(source, chronological_positions(source)[: self.copied_size])]
+        parts += [(storage, added_positions(storage, self.copied_size)) for storage in self.storages]
+        return UnionEpisodeStore(parts)
+
+    def relabel_all(self) -> None:
+        """Recompute every storage's stale reward cache now (each member's own, without sharing)."""
+        for storage in self.storages:
+            storage.relabel_all()
 
     def set_weight(self, index: int, weight: np.ndarray) -> None:
         """Give member ``index`` a new weight (its buffer view's weight too; no cache is invalidated).
@@ -313,7 +345,7 @@ class MORLDPopulation:
         self.timings["train_seconds"] += time.perf_counter() - start
         self.evaluate()
         if self.transfer:
-            self.transfer_weights()
+            self.transfer_weights(index)
         if self.weight_adaptation == "psa":
             self.adapt_weights()
         self.current_member = (index + 1) % self.pop_size
@@ -375,7 +407,9 @@ class MORLDPopulation:
             for i, member in enumerate(self.members)
         ]  # fmt: skip
         for i, (member, evaluation) in enumerate(zip(self.members, self.evaluations)):
-            self.archive.add(evaluation.learned_discounted, member.policy, self.weights[i], i, self.num_timesteps)
+            self.archive.add(
+                evaluation.learned_discounted, member.policy, self.weights[i], i, self.num_timesteps, evaluation.episodes
+            )
         self.timings["eval_seconds"] += time.perf_counter() - start
         return self.evaluations
 
@@ -383,13 +417,52 @@ class MORLDPopulation:
         """(N, m) members' discounted learned returns at the last evaluation."""
         return np.stack([e.learned_discounted for e in self.evaluations])
 
-    def transfer_weights(self) -> list[tuple[int, int]]:
-        """Copy the full learner state of a dominating neighbour into each dominated member (weights stay).
+    def refresh_archive(self) -> int:
+        """Rescore the Pareto archive under the current vector reward (call it after every reward-model update), so
+        that PSA compares members with archived policies under the same rewards.
 
-        Sources are snapshotted before any copy, so one round never chains transfers.
+        :return: the entries kept
+        """
+        from sb3_lemur.metrics.front import discounted_return
+        from sb3_lemur.morld.evaluation import learned_rewards
 
+        def score(entry: Any) -> np.ndarray:
+            rewards = [learned_rewards(self.reward_function, episode, entry.weight) for episode in entry.episodes]
+            return np.mean([discounted_return(r, self.gamma) for r in rewards], axis=0)
+
+        return self.archive.rescore(score)
+
+    def transfer_weights(self, last_trained: int | None = None) -> list[tuple[int, int]]:
+        """Weight transfer between neighbours, by ``transfer_rule``.
+
+        ``"morld"`` (MORL/D as published, morl-baselines' ``MORLD``): during the first iteration only, after member i's
+        turn, its actor (policy network) is copied into each neighbour not trained yet (index > i), whose actor
+        optimiser restarts; critics, targets and entropy coefficients stay. ``"dominated_full_state"``: after every
+        turn, each member dominated by a neighbour (on learned returns) receives the full learner state of the
+        dominating neighbour that is best under its own weight.
+
+        :param last_trained: the member whose turn just ended (``"morld"``; default: the current member)
         :return: the (source, target) pairs
         """
+        if self.transfer_rule == "morld":
+            return self._transfer_actor_to_untrained_neighbours(self.current_member if last_trained is None else last_trained)
+        return self._transfer_full_state_to_dominated()
+
+    def _transfer_actor_to_untrained_neighbours(self, source: int) -> list[tuple[int, int]]:
+        if self.iteration > 0:
+            return []
+        groups = neighborhoods(self.weights, self.neighborhood_size)
+        pairs = [(source, int(target)) for target in groups[source] if target > source]
+        actor = self.members[source].actor  # type: ignore[attr-defined]
+        for _, target in pairs:
+            member = self.members[target]
+            member.actor.load_state_dict(actor.state_dict())  # type: ignore[attr-defined]
+            optimizer = member.actor.optimizer  # type: ignore[attr-defined]
+            member.actor.optimizer = type(optimizer)(member.actor.parameters(), **optimizer.defaults)  # type: ignore[attr-defined]
+        return pairs
+
+    def _transfer_full_state_to_dominated(self) -> list[tuple[int, int]]:
+        """Sources are snapshotted before any copy, so one round never chains transfers."""
         points = self.learned_front()
         groups = neighborhoods(self.weights, self.neighborhood_size)
         pairs = []
@@ -472,8 +545,12 @@ class MORLDPopulation:
             "iteration": self.iteration,
             "weights": self.weights.tolist(),
             "member_timesteps": [int(m.num_timesteps) for m in self.members],
+            "copied_size": getattr(self, "copied_size", 0),
         }
         write_atomically(path / "population.json", json.dumps(state, indent=2))
+        if not getattr(self, "shared_buffer", True):  # the members' own storages (the shared one is saved by its owner)
+            for index, storage in enumerate(self.storages):
+                save_to_pkl(path / f"storage_{index}.pkl", storage)
         torch_save_atomically(self.archive.entries, path / "archive.pt")
 
     def load_members(self, directory: str | os.PathLike) -> None:
@@ -483,6 +560,15 @@ class MORLDPopulation:
         """
         path = Path(directory)
         state = json.loads((path / "population.json").read_text())
+        self.copied_size = int(state.get("copied_size", getattr(self, "copied_size", 0)))
+        saved = all((path / f"storage_{i}.pkl").exists() for i in range(self.pop_size))
+        if not getattr(self, "shared_buffer", True) and saved:
+            for index in range(self.pop_size):
+                storage: RelabelingReplayBuffer = load_from_pkl(path / f"storage_{index}.pkl")
+                storage.device = self.storages[index].device
+                storage.set_reward_function(self.reward_function)
+                self.storages[index] = storage
+                self.members[index].replay_buffer = storage.view(self.weights[index])
         for index, member in enumerate(self.members):
             # SB3's load restores what set_parameters would miss (log_ent_coef, counters); the buffer view is ours.
             loaded = type(member).load(path / f"member_{index}.zip", env=self.env, device=member.device)
