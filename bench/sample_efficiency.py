@@ -56,9 +56,10 @@ OURS: dict[str, dict[str, Any]] = {
     "mosac": dict(
         learning_rate=3e-4, critic_learning_rate=1e-3, ent_coef_learning_rate=1e-3, actor_update_freq=2, vector_critic=True
     ),
-    "default": dict(learning_rate=3e-4, critic_learning_rate=1e-3, ent_coef_learning_rate=1e-3, vector_critic=True),
     "paper": dict(learning_rate=3e-4, critic_learning_rate=3e-4, target_entropy=-1.8, batch_size=1024),
 }
+# What zoo_configs/lemur.yml's MO-HalfCheetah block now uses (the bench's "default").
+ALIASES = {"default": "q_lr+ent_lr+auto_entropy+init"}
 # The peer's variants: MOSAC arguments. "default" is morl-baselines' (q_lr 1e-3) at batch 256; "paper" the paper's
 # Appendix E values on Cheetah (Q LR 3e-4, batch 1024).
 PEER: dict[str, dict[str, Any]] = {
@@ -233,6 +234,9 @@ def main() -> None:
     parser.add_argument("--job", help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    args.runs = [f"ours:{ALIASES.get(r[5:], r[5:])}" if r.startswith("ours:") else r for r in args.runs]
+    if args.job and args.job.startswith("ours:"):
+        args.job = f"ours:{ALIASES.get(args.job[5:], args.job[5:])}"
     for run in args.runs:
         side, _, variant = run.partition(":")
         if variant not in (OURS if side == "ours" else PEER if side == "peer" else {}):

@@ -35,15 +35,17 @@ default: &default
     relabel: true
     scalarization: ws
     engine: sequential              # or batched: all members act at once and learn in one fused update (README)
-  # Not the paper's table (lr 3e-4 / Q lr 3e-4, batch 1024, target entropy scale 0.3): at the budgets that fit on a
-  # CPU those members do not learn to run on MO-HalfCheetah, while these match morl-baselines' MO-SAC per env step
-  # (bench/sample_efficiency.py, README "Sample efficiency"). The paper's values: -conf zoo_configs/paper/lemur.yml.
+  # Not the paper's table (lr 3e-4 / Q lr 3e-4, batch 1024): with those members no policy learns to run on
+  # MO-HalfCheetah at 60k env steps; with these, the population matches morl-baselines' MO-SAC per env step
+  # (bench/sample_efficiency.py; README, Benchmarks). The paper's values: -conf zoo_configs/paper/lemur.yml.
   member:
     learning_rate: !!float 3e-4
-    critic_learning_rate: !!float 1e-3   # MO-SAC's q_lr
+    critic_learning_rate: !!float 1e-3     # MO-SAC's q_lr
+    ent_coef_learning_rate: !!float 1e-3   # MO-SAC tunes the entropy coefficient with q_lr
+    network_init: mo_sac                   # orthogonal layers, zero biases, first policies at log-std -1.5
     batch_size: 256
     gamma: 0.99
-    target_entropy_scale: null          # SB3's "auto", -action_dim, as MO-SAC
+    target_entropy_scale: null             # SB3's "auto" = -action_dim, as MO-SAC (and the paper's 0.3 on Box actions)
     net_arch: [256, 256]
 
 mo-halfcheetah-v5:

@@ -8,4 +8,5 @@
 base_config: ../lemur
 
 mo-halfcheetah-v5:
-  member: {learning_rate: !!float 3e-4, critic_learning_rate: !!float 3e-4, batch_size: 1024, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}
+  member: {learning_rate: !!float 3e-4, critic_learning_rate: !!float 3e-4, ent_coef_learning_rate: null, network_init: sb3,
+           batch_size: 1024, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}
