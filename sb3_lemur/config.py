@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import fnmatch
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -13,6 +14,7 @@ import yaml
 from sb3_lemur.baselines.settings import EnvelopeConfig, FPbRLConfig, MORALConfig, PPOConfig
 from sb3_lemur.human.settings import HumanConfig
 from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.safe_paths import UnsafeNameError, check_name
 from sb3_lemur.scalarization import check_weight
 
 ZOO_CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
@@ -201,7 +203,65 @@ _SECTIONS = {
     "moral": MORALConfig,
     "human": HumanConfig,
 }
-_INT_KEYS = {"n_timesteps", "explorer_steps", "buffer_size", "feedback_interval", "checkpoint_freq", "total_queries"}
+# Range of every number in the config, by dotted key (fnmatch patterns, first match wins); types come from the
+# dataclasses' annotations. Lists of numbers (net_arch, hidden_sizes) follow their key's rule element by element.
+_FREE_KEYS = ("ref_point", "teachers.weights", "teachers.schedule", "fpbrl.ggf_weights", "env_kwargs")
+_RANGES: tuple[tuple[str, str], ...] = (
+    ("*gamma", "(0, 1]"), ("*tau", "(0, 1]"), ("*gae_lambda", "(0, 1]"), ("*[._]eps", "[0, 1]"), ("*exploration_*", "[0, 1]"),
+    ("explorer_steps", ">= 0"), ("total_queries", ">= 0"), ("checkpoint_freq", ">= 0"), ("*learning_starts", ">= 0"),
+    ("*start_step", ">= 0"), ("*weight_decay", ">= 0"), ("*delta", ">= 0"), ("*homotopy_steps", ">= 0"),
+    ("*ent_coef", ">= 0"), ("population.update_passes", ">= 0"), ("population.neighborhood_size", ">= 0"),
+    ("reward_model.epochs_update", ">= 0"), ("fpbrl.return_decay", "[0, 1)"),
+    ("*", "> 0"),  # every other number is a size, a count, a number of steps or a rate
+)  # fmt: skip
+_IN_RANGE = {
+    "(0, 1]": lambda v: 0 < v <= 1, "[0, 1]": lambda v: 0 <= v <= 1, "[0, 1)": lambda v: 0 <= v < 1,
+    ">= 0": lambda v: v >= 0, "> 0": lambda v: v > 0,
+}  # fmt: skip
+
+
+def _range_of(key: str) -> str:
+    rule = next(rule for pattern, rule in _RANGES if fnmatch.fnmatchcase(key, pattern))
+    return rule if rule[0] in "<>" else f"in {rule}"
+
+
+def _numeric(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _checked_number(value: Any, kind: str, key: str) -> int | float:
+    """``value`` as an int or float of the key's range (YAML writes 1e6 as a float: integral floats pass as ints)."""
+    is_number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    integral = is_number and float(value).is_integer()
+    rule = _range_of(key)
+    if kind == "int" and not integral or kind == "float" and not (is_number and np.isfinite(value)):
+        hint = " (YAML reads 1e4 as a string: write 10000 or 1.0e4)" if isinstance(value, str) and _numeric(value) else ""
+        raise ConfigError(f"{key} must be {'an integer' if kind == 'int' else 'a number'} {rule}, got {value!r}{hint}")
+    number = int(value) if kind == "int" else float(value)
+    if not _IN_RANGE[rule.removeprefix("in ")](number):
+        raise ConfigError(f"{key} must be {rule}, got {value!r}")
+    return number
+
+
+def _checked_value(value: Any, annotation: str, key: str) -> Any:
+    """Check one config value against its dataclass annotation and range; return it converted."""
+    kind = annotation.replace(" | None", "")
+    if kind != annotation and value is None or key in _FREE_KEYS:
+        return value
+    if kind in ("int", "float"):
+        return _checked_number(value, kind, key)
+    if kind in ("list[int]", "list[float]"):
+        if not isinstance(value, (list, tuple)) or not value:
+            raise ConfigError(f"{key} must be a non-empty list of numbers {_range_of(key)}, got {value!r}")
+        return [_checked_number(v, kind[5:-1], key) for v in value]
+    expected = {"bool": bool, "str": str}.get(kind)
+    if expected is not None and not isinstance(value, expected):
+        raise ConfigError(f"{key} must be {'true or false' if expected is bool else 'a string'}, got {value!r}")
+    return value
 
 
 def _check_keys(values: dict[str, Any], cls: type, where: str) -> None:
@@ -211,10 +271,15 @@ def _check_keys(values: dict[str, Any], cls: type, where: str) -> None:
         raise ConfigError(f"unknown key {unknown[0]!r} in {where}: valid keys are {', '.join(sorted(valid))}")
 
 
-def _build(cls: type, values: dict[str, Any], where: str) -> Any:
+def _build(cls: type, values: dict[str, Any], where: str, prefix: str = "") -> Any:
     if not isinstance(values, dict):
         raise ConfigError(f"{where} must be a mapping of keys to values, got {values!r}")
     _check_keys(values, cls, where)
+    annotations = {f.name: str(f.type) for f in fields(cls)}
+    try:
+        values = {key: _checked_value(value, annotations[key], prefix + key) for key, value in values.items()}
+    except ConfigError as error:
+        raise ConfigError(f"{where}: {error}") from None
     try:
         return cls(**values)
     except (TypeError, ValueError) as error:
@@ -231,10 +296,8 @@ def parse_config(values: dict[str, Any], where: str = "config") -> LemurConfig:
     """
     values = copy.deepcopy(values)
     _check_keys(values, LemurConfig, where)
-    for key in _INT_KEYS & set(values):
-        values[key] = int(values[key])
     for name, cls in _SECTIONS.items():
-        values[name] = _build(cls, values.get(name, {}) or {}, f"{where} [{name}]")
+        values[name] = _build(cls, values.get(name, {}) or {}, f"{where} [{name}]", f"{name}.")
     teachers = values.get("teachers") or []
     if teachers == "human":  # ``-params teachers:human``: one person labels, at the centre of the simplex
         teachers = values["teachers"] = [{"name": "human", "kind": "human"}]
@@ -242,7 +305,12 @@ def parse_config(values: dict[str, Any], where: str = "config") -> LemurConfig:
             values["ref_point"] = None  # the env block's reference point was one entry per replaced teacher
     if not isinstance(teachers, list) or not teachers:
         raise ConfigError(f"{where}: 'teachers' must be a non-empty list of {{name, weights}} entries")
-    values["teachers"] = [_build(TeacherConfig, t, f"{where} [teachers[{i}]]") for i, t in enumerate(teachers)]
+    values["teachers"] = [_build(TeacherConfig, t, f"{where} [teachers[{i}]]", "teachers.") for i, t in enumerate(teachers)]
+    for i, teacher in enumerate(values["teachers"]):
+        try:
+            check_name(teacher.name, f"teachers[{i}].name")
+        except UnsafeNameError as error:
+            raise ConfigError(f"{where}: {error}") from None
     config = _build(LemurConfig, values, where)
     _validate(config, where)
     return config
@@ -273,6 +341,8 @@ def _validate(config: LemurConfig, where: str) -> None:
                 check_weight(entry[1], len(teacher.weights), name=f"teacher {teacher.name!r} scheduled weights")
         except ValueError as error:
             raise ConfigError(f"{where}: {error}") from None
+    if config.segment_length > config.buffer_size:
+        raise ConfigError(f"{where}: segment_length {config.segment_length} exceeds buffer_size {config.buffer_size}")
     if not any(t.start_step == 0 for t in config.teachers):
         raise ConfigError(f"{where}: at least one teacher must start at step 0")
     if config.ref_point is not None and len(config.ref_point) != len(config.teachers):

@@ -74,6 +74,7 @@ import yaml
 
 from sb3_lemur.config import ConfigError, load_zoo_config
 from sb3_lemur.train import ALGOS, ARGS_FILE, RESULTS_FILE, next_run_dir
+from sb3_lemur.safe_paths import UnsafeNameError, check_name
 
 FILE_KEYS = ("log_dir", "seeds", "threads_per_run", "max_procs", "backend", "ray_address", "runs")
 RUN_KEYS = ("algo", "env", "params", "name", "seeds", "conf_file")
@@ -81,10 +82,7 @@ STDOUT_LOG = "stdout.log"
 STATUSES = ("done", "skipped", "resumed", "failed")
 BACKENDS = ("local", "ray")
 RAY_MISSING = "--backend ray needs Ray: install the ray extra: pip install 'sb3-lemur[ray]'"
-_NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
-# The checkpoint folders LEMUR.checkpoint_dir accepts: the current one, or the previous one if a crash hit the swap.
-_CHECKPOINTS = ("checkpoint", "checkpoint.old")
-_CHECKPOINT_STATE = "lemur.json"
+CONFIG_FILE = "config.yml"
 
 
 class ExperimentError(ValueError):
@@ -288,8 +286,10 @@ def _run_entry(values: Any, seeds: tuple[int, ...], where: str) -> RunEntry:
     except ConfigError as error:
         raise ExperimentError(f"{where}: {error}") from None
     name = values.get("name", default_name(algo, env, params, conf_file))
-    if not isinstance(name, str) or not _NAME_PATTERN.match(name):
-        raise ExperimentError(f"{where}.name must be a folder name of letters, digits, '.', '_', '-', got {name!r}")
+    try:
+        check_name(name, f"{where}.name")
+    except UnsafeNameError as error:
+        raise ExperimentError(str(error)) from None
     run_seeds = _seeds(values["seeds"], f"{where}.seeds") if "seeds" in values else seeds
     return RunEntry(name, algo, env, params, run_seeds, conf_file)
 
@@ -353,8 +353,10 @@ def load_experiment(path: str | Path) -> Experiment:
 
 # ---------------------------------------------------------------------- planning
 def has_checkpoint(run_dir: Path) -> bool:
-    """Whether ``train --resume`` can continue the run: ``args.yml`` and a complete checkpoint (not just ``.tmp``)."""
-    return (run_dir / ARGS_FILE).is_file() and any((run_dir / name / _CHECKPOINT_STATE).is_file() for name in _CHECKPOINTS)
+    """Whether ``train --resume`` can continue the run: ``args.yml`` and ``config.yml`` written (train writes them after
+    validation, before any work). A run killed before its first checkpoint resumes too: it restarts from the beginning
+    and keeps its labels (see the README, "Runs, logs, results, resume")."""
+    return (run_dir / ARGS_FILE).is_file() and (run_dir / CONFIG_FILE).is_file()
 
 
 def run_dir_of(log_folder: Path, entry: RunEntry) -> Path:

@@ -8,6 +8,7 @@ import pickle
 import random
 import shutil
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.utils import set_random_seed
 
+from sb3_lemur.atomic_io import CorruptCheckpointError, commit_directory, verify_directory
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.config import ConfigError, LemurConfig, TeacherConfig, parse_config
 from sb3_lemur.env_util import make_mo_env, make_vec_env, reward_space_of
@@ -36,6 +38,8 @@ from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
 from sb3_lemur.reward_models.training import FitResult
 
 CHECKPOINT = "checkpoint"
+# The folders a run may resume from, newest first (``checkpoint.old``: the previous folder's name in older versions).
+CHECKPOINTS = (CHECKPOINT, f"{CHECKPOINT}.prev", f"{CHECKPOINT}.old")
 # LEMUR's pipeline and the baselines that differ from it only in how the teachers' signals are aggregated.
 VARIANTS = ("lemur", "oracle", "utilitarian", "naive")
 STATE_FILE = "lemur.json"
@@ -703,12 +707,13 @@ class LEMUR:
 
     # ------------------------------------------------------------------ checkpoints
     def save(self, path: str | os.PathLike | None = None) -> None:
-        """Write a checkpoint atomically (a new folder, then swapped in); labels are already on disk.
+        """Write a checkpoint atomically (a new folder, then swapped in; the one it replaces is kept as
+        ``checkpoint.prev``); labels are already on disk.
 
         :param path: the run directory (default: this run's)
         """
         run_dir = Path(path) if path is not None else self.run_dir
-        tmp, final, old = run_dir / f"{CHECKPOINT}.tmp", run_dir / CHECKPOINT, run_dir / f"{CHECKPOINT}.old"
+        tmp, final, previous = run_dir / f"{CHECKPOINT}.tmp", run_dir / CHECKPOINT, run_dir / f"{CHECKPOINT}.prev"
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
         if self.population is None and self.explorer is not None:
@@ -738,37 +743,68 @@ class LEMUR:
             "extra": self._extra_state(),
         }  # fmt: skip
         (tmp / STATE_FILE).write_text(json.dumps(state, indent=2))
-        for file in tmp.rglob("*"):
-            if file.is_file():
-                with open(file, "rb") as handle:
-                    os.fsync(handle.fileno())
-        if final.exists():
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(final, old)
-        os.replace(tmp, final)
-        shutil.rmtree(old, ignore_errors=True)
+        commit_directory(tmp, final, previous)
         self.last_checkpoint_step = self.num_timesteps
 
     @staticmethod
-    def checkpoint_dir(run_dir: str | os.PathLike) -> Path:
-        """The checkpoint folder of a run (the previous one if a crash interrupted the swap)."""
+    def checkpoint_dirs(run_dir: str | os.PathLike) -> list[Path]:
+        """The run's checkpoint folders that hold a state file, newest first: ``checkpoint``, then ``checkpoint.prev``
+        (and ``checkpoint.old``, the name of older versions)."""
         run_dir = Path(run_dir)
-        for name in (CHECKPOINT, f"{CHECKPOINT}.old"):
-            if (run_dir / name / STATE_FILE).exists():
-                return run_dir / name
+        return [run_dir / name for name in CHECKPOINTS if (run_dir / name / STATE_FILE).exists()]
+
+    @staticmethod
+    def checkpoint_dir(run_dir: str | os.PathLike) -> Path:
+        """The newest checkpoint folder of a run whose files match their manifest."""
+        found = LEMUR.checkpoint_dirs(run_dir)
+        for checkpoint in found:
+            try:
+                verify_directory(checkpoint)
+                return checkpoint
+            except CorruptCheckpointError:
+                continue
+        if found:
+            raise ConfigError(f"every checkpoint of {run_dir} is damaged ({', '.join(p.name for p in found)})")
         raise ConfigError(f"{run_dir} is not a LEMUR run directory: it has no {CHECKPOINT}/{STATE_FILE}")
 
     @classmethod
     def load(cls, run_dir: str | os.PathLike, log_formats: list[str] | None = None, verbose: int = 1) -> LEMUR:
-        """Restore a run from its last checkpoint: counters, RNG states, buffer, reward models, explorer or population.
+        """Restore a run from its newest intact checkpoint: counters, RNG states, buffer, reward models, explorer or
+        population.
 
-        Labels written after the checkpoint are kept (they are on disk) and count towards the budget.
+        Each checkpoint folder is checked against its manifest, then loaded; a damaged one (a file missing, truncated or
+        altered, or one that fails to load) is reported with the file named, renamed ``<name>.corrupt-<time>`` (so the
+        next save cannot rotate it into ``checkpoint.prev``) and the previous checkpoint is tried. Labels written after
+        the checkpoint are kept (they are on disk) and count towards the budget.
 
         :param run_dir: the run directory
         :param log_formats: SB3 logger formats
         :param verbose: 0 or 1
+        :raises ConfigError: when the run has no checkpoint, or none is intact
         """
-        checkpoint = cls.checkpoint_dir(run_dir)
+        found = cls.checkpoint_dirs(run_dir)
+        if not found:
+            raise ConfigError(f"{run_dir} is not a LEMUR run directory: it has no {CHECKPOINT}/{STATE_FILE}")
+        errors = []
+        for checkpoint in found:
+            try:
+                verify_directory(checkpoint)
+                return cls._load_checkpoint(checkpoint, Path(run_dir), log_formats, verbose)
+            except ConfigError:
+                raise
+            except Exception as error:  # noqa: BLE001  (any failure to read a file of the folder means it is damaged)
+                message = f"checkpoint {checkpoint} is damaged: {error}"
+                errors.append(message)
+                damaged = checkpoint.with_name(f"{checkpoint.name}.corrupt-{time.strftime('%Y%m%dT%H%M%S')}")
+                os.replace(checkpoint, damaged)
+                warnings.warn(f"{message}; moved to {damaged.name}, trying the previous checkpoint", stacklevel=2)
+        raise ConfigError(f"no intact checkpoint in {run_dir}: {'; '.join(errors)}")
+
+    @classmethod
+    def _load_checkpoint(
+        cls, checkpoint: Path, run_dir: Path, log_formats: list[str] | None = None, verbose: int = 1
+    ) -> LEMUR:
+        """Restore a run from one checkpoint folder (see :meth:`load`)."""
         state = json.loads((checkpoint / STATE_FILE).read_text())
         config = parse_config(state["config"], where=f"{checkpoint / STATE_FILE}")
         algo = state.get("algo", "lemur")
