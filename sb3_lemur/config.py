@@ -374,7 +374,12 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     if ":" not in text:
         raise ConfigError(f"override {text!r} must look like key:value (e.g. population.pop_size:4)")
     key, raw = text.split(":", 1)
-    return key.split("."), yaml.safe_load(raw)
+    if not key or "" in key.split("."):
+        raise ConfigError(f"override {text!r} has an empty key: write key:value (e.g. population.pop_size:4)")
+    try:
+        return key.split("."), yaml.safe_load(raw)
+    except yaml.YAMLError as error:
+        raise ConfigError(f"override {text!r}: the value is not valid YAML ({' '.join(str(error).split())})") from None
 
 
 def apply_overrides(values: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
@@ -427,8 +432,15 @@ def read_zoo_file(file: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, d
         raise ConfigError(f"{file.name}: base_config cycle through {' -> '.join(p.name for p in (*_seen, file))}")
     if not file.exists():
         raise ConfigError(f"config file {file} not found: pass -conf FILE or use one of {available_algos()}")
-    with open(file) as handle:
-        data = yaml.load(handle, Loader=yaml.FullLoader) or {}
+    if not file.is_file():
+        raise ConfigError(f"config file {file} is not a file: pass -conf FILE.yml")
+    try:
+        with open(file) as handle:
+            data = yaml.load(handle, Loader=yaml.FullLoader) or {}
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{file} is not valid YAML: {' '.join(str(error).split())}") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError(f"config file {file} cannot be read ({error})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{file.name} must map env ids to blocks of keys")
     base_name = data.pop(BASE_KEY, None)

@@ -47,3 +47,34 @@ class ResumableCSVOutputFormat(KVWriter):
 
     def close(self) -> None:
         pass
+
+
+def drop_rows_after(filename: str | os.PathLike, key: str, step: float) -> int:
+    """Remove the rows of ``filename`` whose ``key`` exceeds ``step``: work a resumed run lost and redoes.
+
+    Rows without the key are kept. The file is rewritten atomically; a missing file is left missing.
+
+    :param filename: a CSV with a header row
+    :param key: the column that counts progress (``population/env_steps``)
+    :param step: the progress the run resumes from
+    :return: the number of rows dropped
+    """
+    path = Path(filename)
+    if not path.exists() or path.stat().st_size == 0:
+        return 0
+    with open(path, newline="") as handle:
+        reader = csv.DictReader(handle)
+        keys = list(reader.fieldnames or [])
+        rows = [dict(row) for row in reader]
+
+    def lost(row: dict[str, Any]) -> bool:
+        try:
+            return float(row.get(key) or "nan") > step
+        except ValueError:
+            return False
+
+    kept = [row for row in rows if not lost(row)]
+    if len(kept) < len(rows):
+        lines = [",".join(keys)] + [",".join(row.get(k) or "" for k in keys) for row in kept]
+        write_atomically(path, "\n".join(lines) + "\n")
+    return len(rows) - len(kept)

@@ -73,8 +73,8 @@ from typing import Any
 import yaml
 
 from sb3_lemur.config import ConfigError, load_zoo_config
-from sb3_lemur.train import ALGOS, ARGS_FILE, RESULTS_FILE, next_run_dir
 from sb3_lemur.safe_paths import UnsafeNameError, check_name
+from sb3_lemur.train import ALGOS, ARGS_FILE, RESULTS_FILE, next_run_dir
 
 FILE_KEYS = ("log_dir", "seeds", "threads_per_run", "max_procs", "backend", "ray_address", "runs")
 RUN_KEYS = ("algo", "env", "params", "name", "seeds", "conf_file")

@@ -21,6 +21,7 @@ from stable_baselines3.common.utils import set_random_seed
 from sb3_lemur.atomic_io import CorruptCheckpointError, commit_directory, verify_directory
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.config import ConfigError, LemurConfig, TeacherConfig, parse_config
+from sb3_lemur.csv_logging import drop_rows_after
 from sb3_lemur.env_util import make_mo_env, make_vec_env, reward_space_of
 from sb3_lemur.exploration import make_explorer, pretrain
 from sb3_lemur.human.settings import HumanConfig
@@ -36,6 +37,7 @@ from sb3_lemur.preferences.teachers import ScriptedTeacher, Teacher, TeacherPane
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
 from sb3_lemur.reward_models.training import FitResult
+from sb3_lemur.safe_paths import UnsafeNameError, check_name
 
 CHECKPOINT = "checkpoint"
 # The folders a run may resume from, newest first (``checkpoint.old``: the previous folder's name in older versions).
@@ -99,6 +101,42 @@ def _without_nan(value: Any) -> Any:
     return value
 
 
+def check_episode_length(env: Any, segment_length: int, env_id: str) -> None:
+    """Refuse a ``segment_length`` longer than every episode of the env (known from its spec's ``max_episode_steps``).
+
+    :param env: the env (its ``spec``)
+    :param segment_length: H
+    :param env_id: for the message
+    :raises ConfigError: when no segment could ever be cut
+    """
+    spec = getattr(env, "spec", None)
+    limit = None if spec is None else spec.max_episode_steps
+    if limit is not None and segment_length > limit:
+        raise ConfigError(
+            f"segment_length {segment_length} is longer than {env_id}'s episodes ({limit} steps, max_episode_steps): "
+            f"no segment could be cut; set segment_length:{limit} or less"
+        )
+
+
+def drop_lost_progress(run_dir: Path, checkpoint: Path, state: dict[str, Any]) -> None:
+    """Remove the ``progress.csv`` rows logged after the checkpoint a run resumes from (work lost, done again), so env
+    steps never go backwards and a plot of the resumed run matches an uninterrupted one; the members' own logs too.
+
+    :param run_dir: the run directory
+    :param checkpoint: the checkpoint folder resumed from
+    :param state: its state file's contents
+    """
+    drop_rows_after(
+        run_dir / "progress.csv", "population/env_steps", state["num_timesteps"] if state["has_population"] else -1
+    )
+    population_file = checkpoint / "population" / "population.json"
+    member_steps = json.loads(population_file.read_text())["member_timesteps"] if population_file.exists() else []
+    for member_log in run_dir.glob("member_*/progress.csv"):
+        index = int(member_log.parent.name.rsplit("_", 1)[1])
+        done = member_steps[index] if index < len(member_steps) else -1
+        drop_rows_after(member_log, "time/total_timesteps", done)
+
+
 class LEMUR:
     """LEMUR on Stable-Baselines3: k-NN pre-training, per-teacher reward models from preferences, a MORL/D population.
 
@@ -147,7 +185,6 @@ class LEMUR:
         self.env_id = env_id
         self.config = config
         self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         self.seed = seed
         self.oracle = oracle
         self.verbose = verbose
@@ -170,6 +207,13 @@ class LEMUR:
                 raise ConfigError(
                     f"teacher {tc.name!r} has {len(tc.weights)} weights but {env_id} has {native_dim} native objectives"
                 )
+        check_episode_length(self.eval_env, config.segment_length, env_id)
+        for i, teacher in enumerate(teachers or []):
+            try:
+                check_name(teacher.name, f"teachers[{i}].name")
+            except UnsafeNameError as error:
+                raise ConfigError(str(error)) from None
+        self.run_dir.mkdir(parents=True, exist_ok=True)
         self.all_teachers: list[Teacher] = teachers or [
             build_teacher(t, seed + 101 * i, config.human) for i, t in enumerate(config.teachers)
         ]
@@ -388,11 +432,21 @@ class LEMUR:
                 self.buffer.relabel_all()
 
     def _feedback(self, names: list[str], step: int) -> None:
+        """One feedback session at ``step``: up to M queries per teacher, then a fit on the labels given so far.
+
+        Labels on disk from a previous process at this same step (a session a crash interrupted, or a run restarted
+        from the beginning) are reused: only the missing queries are asked (see ``PreferenceRewardLearner.collect``).
+        The budget counts the labels of earlier steps, and the fit uses labels up to ``step``, so a replayed run asks and
+        fits exactly as the uninterrupted one did.
+        """
         assert self.learner is not None
         budget = self.config.total_queries
-        used = self.learner.queries_used()
-        # A human teacher's queries still waiting for an answer count against the budget: the queue never outgrows it.
-        due = {n: min(self.config.queries_per_session, budget - used[n] - self.learner.outstanding(n)) for n in names}
+        waiting = set(self.learner.asynchronous_teachers())
+        # Sessions of scripted teachers count the labels of earlier steps (a replayed run may hold later ones on disk);
+        # a human teacher's answers arrive at any time, so all of them count, and so do its queries still waiting.
+        before, every = self.learner.queries_used(up_to_step=step - 1), self.learner.queries_used()
+        used = {n: every[n] + self.learner.outstanding(n) if n in waiting else before[n] for n in names}
+        due = {n: min(self.config.queries_per_session, budget - used[n]) for n in names}
         due = {n: q for n, q in due.items() if q > 0}
         store = self.query_store()
         for name, n_queries in due.items():
@@ -403,7 +457,8 @@ class LEMUR:
             teachers=[
                 n for n in names
                 if len(self.learner.datasets[n]) > 0 and (n not in waiting or self.learner.new_labels(n) >= refit)
-            ]
+            ],
+            up_to_step=step,
         )  # fmt: skip
         self.last_fit.update({n: fit_summary(f) for n, f in fits.items()})
         if fits and isinstance(self.population, MORLDPopulation) and self.population.weight_adaptation == "psa":
@@ -432,9 +487,10 @@ class LEMUR:
 
     def _budget_left(self) -> bool:
         learner = self.learner
-        return learner is not None and any(
-            v + learner.outstanding(n) < self.config.total_queries for n, v in learner.queries_used().items()
-        )
+        if learner is None:
+            return False
+        used = learner.queries_used(up_to_step=self.num_timesteps)
+        return any(v + learner.outstanding(n) < self.config.total_queries for n, v in used.items())
 
     def _active_ref_point(self) -> np.ndarray | None:
         """The configured reference point restricted to the active teachers, in their order."""
@@ -588,7 +644,8 @@ class LEMUR:
 
     # ------------------------------------------------------------------ logging and results
     def _log_extras(self, logger: Any) -> None:
-        for name, used in self.queries_used().items():
+        used_now = {} if self.learner is None else self.learner.queries_used(up_to_step=self.num_timesteps)
+        for name, used in used_now.items():
             logger.record(f"reward/{name}_queries", used)
             if self.learner is not None and name in self.learner.asynchronous_teachers():
                 logger.record(f"reward/{name}_waiting", self.learner.outstanding(name))
@@ -806,6 +863,7 @@ class LEMUR:
     ) -> LEMUR:
         """Restore a run from one checkpoint folder (see :meth:`load`)."""
         state = json.loads((checkpoint / STATE_FILE).read_text())
+        drop_lost_progress(run_dir, checkpoint, state)
         config = parse_config(state["config"], where=f"{checkpoint / STATE_FILE}")
         algo = state.get("algo", "lemur")
         if algo not in cls.ALGOS:

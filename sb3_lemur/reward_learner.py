@@ -19,6 +19,27 @@ from sb3_lemur.reward_models.config import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import DIRICHLET_FLOOR, TeacherRewardModel
 from sb3_lemur.reward_models.training import FitResult, PreferenceData, PreferenceTrainer
 from sb3_lemur.reward_models.vector_reward import VectorRewardModel, load_teacher_model, save_teacher_model
+from sb3_lemur.safe_paths import check_name, path_under
+
+
+def asked_per_step(steps: np.ndarray, query_ids: np.ndarray) -> dict[int, int]:
+    """How many queries were asked at each env step, from a dataset's stored labels.
+
+    Query ids count every query asked, skipped ones included, so a session asked ``top - previous_top`` queries where
+    ``top`` is its highest stored id and ``previous_top`` the highest id of the steps before (a skipped query at the very
+    end of the previous session is counted in the next one: only teachers that skip are affected).
+
+    :param steps: (N,) the step of each label
+    :param query_ids: (N,) their query ids
+    """
+    asked: dict[int, int] = {}
+    previous_top = -1
+    for step in np.unique(steps):
+        mask = steps == step
+        top = int(query_ids[mask].max())
+        asked[int(step)] = max(int(mask.sum()), top - previous_top)
+        previous_top = max(previous_top, top)
+    return asked
 
 
 def is_asynchronous(teacher: Teacher) -> bool:
@@ -89,6 +110,9 @@ class PreferenceRewardLearner:
         self.trainers: dict[str, PreferenceTrainer] = {}
         self.fitted: dict[str, bool] = {}
         self.fit_sizes: dict[str, int] = {}  # labels in each dataset at its last fit
+        # Per teacher, {step: queries asked at that step} for the labels found on disk when the dataset was opened: a
+        # session at such a step (a run resumed or restarted after a crash) reuses them and asks only the rest.
+        self.asked_on_disk: dict[str, dict[int, int]] = {}
         self.vector_reward = VectorRewardModel([])
         for teacher in panel:
             self.add_teacher(teacher)
@@ -118,8 +142,8 @@ class PreferenceRewardLearner:
         :param config: its model's hyperparameters (defaults to the learner's)
         :return: the teacher's new reward model
         """
+        name = check_name(teacher.name, "teacher name")
         index = self.panel.add(teacher)
-        name = teacher.name
         # Per-teacher generators from the run seed, independent of how many teachers came before in wall-clock order.
         model_seed, trainer_seed = np.random.SeedSequence([self.seed, 1, index]).generate_state(2)
         with th.random.fork_rng(devices=[]):
@@ -128,7 +152,9 @@ class PreferenceRewardLearner:
                 self.observation_space, self.action_space, teacher.anchor, config or self.config, teacher_name=name
             ).to(self.device)
         model.eval()
-        self.datasets[name] = self.open_dataset(name, model)
+        dataset = self.open_dataset(name, model)
+        self.datasets[name] = dataset
+        self.asked_on_disk[name] = asked_per_step(dataset.steps, dataset.query_ids)
         self.trainers[name] = PreferenceTrainer(model, np.random.default_rng(int(trainer_seed)))
         self.fitted[name] = False
         self.fit_sizes[name] = 0
@@ -181,7 +207,7 @@ class PreferenceRewardLearner:
         :param name: the teacher's name
         :param model: its reward model (sizes the records)
         """
-        directory = self.data_dir / name
+        directory = path_under(self.data_dir, name)
         weight_dim = model.native_dim
         if not model.learns_from_query_weights and PreferenceDataset.exists(directory):
             weight_dim = PreferenceDataset.open(directory).weight_dim or 0
@@ -207,9 +233,14 @@ class PreferenceRewardLearner:
         """Bit-generator states of the per-teacher trainers (for checkpoints)."""
         return {name: trainer.rng.bit_generator.state for name, trainer in self.trainers.items()}
 
-    def queries_used(self) -> dict[str, int]:
-        """Labels stored per teacher."""
-        return {name: len(dataset) for name, dataset in self.datasets.items()}
+    def queries_used(self, up_to_step: int | None = None) -> dict[str, int]:
+        """Labels stored per teacher (those given at env steps up to ``up_to_step`` if it is given).
+
+        :param up_to_step: count only labels whose step is at most this (a restarted run replaying its past)
+        """
+        if up_to_step is None:
+            return {name: len(dataset) for name, dataset in self.datasets.items()}
+        return {name: int(np.sum(dataset.steps <= up_to_step)) for name, dataset in self.datasets.items()}
 
     def collect(
         self, store: EpisodeStore, n_queries: int, step: int, teachers: list[str] | None = None
@@ -220,12 +251,21 @@ class PreferenceRewardLearner:
         :param n_queries: queries per teacher (M)
         :param step: the current environment step (teachers' schedules and the datasets record it)
         :param teachers: names to ask (default: all)
+
+        Queries a previous process already asked at this ``step`` (labels on disk from a session a crash interrupted)
+        are not asked again: the pairs are drawn as before, and only those past the answered ones are asked.
         """
+        if isinstance(n_queries, bool) or not isinstance(n_queries, (int, np.integer)) or n_queries < 0:
+            raise ValueError(f"n_queries must be a non-negative integer number of queries per teacher, got {n_queries!r}")
         reports = {}
         for name in teachers or self.teacher_names:
             teacher = self.panel[name]
             dataset = self.datasets[name]
             model = self.fitted_model(name)
+            reused = min(n_queries, self.asked_on_disk[name].pop(int(step), 0))
+            if n_queries == 0:
+                reports[name] = FeedbackReport(asked=0, answered=0, total=len(dataset))
+                continue
             first, second = self.query_sampler.sample_pairs(store, n_queries, self.segment_length, self.query_rng, model)
             weights = self.query_weights(name, n_queries)
             if is_asynchronous(teacher):
@@ -239,22 +279,26 @@ class PreferenceRewardLearner:
                 continue
             chunk = self.max_queries_per_call or n_queries
             answered = 0
-            for begin in range(0, n_queries, chunk):
+            for begin in range(reused, n_queries, chunk):
                 part = np.arange(begin, min(begin + chunk, n_queries))
                 asked = None if weights is None else weights[part]
                 labels, used = ask_teacher(teacher, first[part], second[part], step, asked)
                 answered += dataset.append(
                     first[part], second[part], labels, step, weights=used if dataset.weight_dim else None
                 )
-            reports[name] = FeedbackReport(asked=n_queries, answered=answered, total=len(dataset))
+            reports[name] = FeedbackReport(asked=n_queries - reused, answered=answered, total=len(dataset))
         return reports
 
-    def update(self, epochs: int | None = None, teachers: list[str] | None = None) -> dict[str, FitResult]:
+    def update(
+        self, epochs: int | None = None, teachers: list[str] | None = None, up_to_step: int | None = None
+    ) -> dict[str, FitResult]:
         """Fit each teacher's model on all of its labels; the vector reward's version is bumped (buffer caches go stale).
 
         :param epochs: epochs per teacher; default ``config.epochs_first`` for a model's first fit, else
             ``config.epochs_update``
         :param teachers: names to fit (default: all with labels)
+        :param up_to_step: fit on the labels given at steps up to this only (a restarted run must not learn from labels
+            of sessions it has not replayed yet)
         """
         results = {}
         for name in teachers or self.teacher_names:
@@ -272,6 +316,13 @@ class PreferenceRewardLearner:
                     data = PreferenceData(*(None if x is None else np.array(x) for x in fields))
             else:
                 data = PreferenceData.from_dataset(dataset)
+                if up_to_step is not None and np.any(dataset.steps > up_to_step):
+                    keep = dataset.steps <= up_to_step
+                    data = type(data)(
+                        *(None if x is None else x[keep] for x in (getattr(data, k) for k in data.__dataclass_fields__))
+                    )
+                if len(data) == 0:
+                    continue
             results[name] = trainer.fit(data, n_epochs)
             self.fitted[name] = True
             self.fit_sizes[name] = len(data)
@@ -308,9 +359,9 @@ class PreferenceRewardLearner:
         path = Path(directory)
         path.mkdir(parents=True, exist_ok=True)
         for name, trainer in self.trainers.items():
-            save_teacher_model(trainer.model, path / f"{name}.pt")
+            save_teacher_model(trainer.model, path_under(path, f"{name}.pt"))
             state = {"optimizer": trainer.optimizer.state_dict(), "fitted": self.fitted[name]}
-            torch_save_atomically(state, path / f"{name}.optim.pt")
+            torch_save_atomically(state, path_under(path, f"{name}.optim.pt"))
 
     def load_models(self, directory: str | os.PathLike) -> None:
         """Restore what :meth:`save_models` wrote for the current teachers (shapes are checked against the env).
@@ -319,11 +370,11 @@ class PreferenceRewardLearner:
         """
         path = Path(directory)
         for name, trainer in self.trainers.items():
-            if not (path / f"{name}.pt").exists():
+            if not path_under(path, f"{name}.pt").exists():
                 continue
             saved = load_teacher_model(path / f"{name}.pt", trainer.model.obs_dim, trainer.model.action_dim, str(self.device))
             trainer.model.load_state_dict(saved.state_dict())
-            state = th.load(path / f"{name}.optim.pt", map_location=self.device, weights_only=False)
+            state = th.load(path_under(path, f"{name}.optim.pt"), map_location=self.device, weights_only=False)
             trainer.optimizer.load_state_dict(state["optimizer"])
             self.fitted[name] = bool(state["fitted"])
             teacher = self.panel[name]

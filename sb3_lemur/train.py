@@ -3,13 +3,15 @@
 Flags follow rl-zoo3 where they exist. A run writes ``LOG_DIR/<algo>/<env>_<run>/`` with the resolved ``config.yml``,
 ``args.yml``, SB3 logs (``progress.csv``, TensorBoard events, ``member_<i>/``), ``preferences/`` (the labels),
 ``checkpoint/`` (reward models, members as SB3 zips, the buffer, counters, RNG states), ``results.json`` and
-``plots/``. ``--resume RUN_DIR`` continues a killed run from its last checkpoint.
+``plots/``. ``--resume RUN_DIR`` continues a killed run from its last intact checkpoint (or restarts it from the
+beginning, keeping its labels, when it was killed before the first one); see the README for what it keeps.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 from pathlib import Path
 from typing import Any
@@ -19,23 +21,25 @@ import yaml
 
 from sb3_lemur.algorithms import ALGORITHMS, algorithm_class
 from sb3_lemur.atomic_io import write_atomically
-from sb3_lemur.config import ConfigError, available_algos, load_zoo_config
+from sb3_lemur.config import ConfigError, available_algos, load_zoo_config, parse_config
 from sb3_lemur.lemur import LEMUR
+from sb3_lemur.safe_paths import path_under
 
 ALGOS = tuple(ALGORITHMS)
 ARGS_FILE = "args.yml"
+CONFIG_FILE = "config.yml"
 RESULTS_FILE = "results.json"
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_lemur.train", description=__doc__.split("\n")[0])
-    parser.add_argument("--algo", default="lemur", help=f"algorithm: {', '.join(ALGOS)}")
+    parser.add_argument("--algo", help=f"algorithm: {', '.join(ALGOS)} (default lemur)")
     parser.add_argument("--env", help="env id (a block of the zoo config)")
     parser.add_argument("-conf", "--conf-file", dest="conf_file", help="config file (default zoo_configs/<algo>.yml)")
     parser.add_argument(
         "-n", "--n-timesteps", dest="n_timesteps", type=int, help="MORL-stage env steps (overrides the config)"
     )
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, help="run seed (default 0)")
     parser.add_argument("-f", "--log-folder", dest="log_folder", default="logs")
     parser.add_argument(
         "-params",
@@ -77,15 +81,75 @@ def write_results(run_dir: Path, results: dict[str, Any]) -> Path:
     return path
 
 
-def setup(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
-    """Everything that can fail on user input, turned into one-line ConfigErrors."""
-    if args.resume:
-        run_dir = Path(args.resume)
-        if not (run_dir / ARGS_FILE).exists():
-            raise ConfigError(f"--resume {run_dir}: not a run directory (no {ARGS_FILE}); give LOG_DIR/<algo>/<env>_<n>")
+def check_args(args: argparse.Namespace) -> None:
+    """The CLI arguments that need no config: one-line ConfigErrors naming the flag and the fix."""
+    if args.threads < 1:
+        raise ConfigError(f"--threads must be a positive number of torch threads, got {args.threads}")
+    if args.n_timesteps is not None and args.n_timesteps < 1:
+        raise ConfigError(f"-n/--n-timesteps must be a positive number of MORL-stage env steps, got {args.n_timesteps}")
+    if args.seed is not None and args.seed < 0:
+        raise ConfigError(f"--seed must be a non-negative integer, got {args.seed}")
+    if args.verbose not in (0, 1, 2):
+        raise ConfigError(f"--verbose must be 0, 1 or 2, got {args.verbose}")
+    log_folder = Path(args.log_folder)
+    if log_folder.exists() and not log_folder.is_dir():
+        raise ConfigError(f"-f/--log-folder {log_folder} is a file: give a folder (created if missing)")
+
+
+def _resume(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
+    """``--resume RUN_DIR``: the run as it was started; flags that would change it are refused, ``-n`` is honoured."""
+    run_dir = Path(args.resume)
+    if not (run_dir / ARGS_FILE).is_file() or not (run_dir / CONFIG_FILE).is_file():
+        raise ConfigError(f"--resume {run_dir}: not a run directory (no {ARGS_FILE}); give LOG_DIR/<algo>/<env>_<n>")
+    try:
         saved = yaml.safe_load((run_dir / ARGS_FILE).read_text())
+        saved_config = yaml.safe_load((run_dir / CONFIG_FILE).read_text())
+    except yaml.YAMLError as error:
+        raise ConfigError(f"--resume {run_dir}: {ARGS_FILE} or {CONFIG_FILE} is not valid YAML ({error})") from None
+    for flag, key in (("--algo", "algo"), ("--env", "env"), ("-conf", "conf_file"), ("-params", "hyperparams"),
+                      ("--seed", "seed")):  # fmt: skip
+        given = getattr(args, key)
+        if given not in (None, []) and given != saved.get(key):
+            raise ConfigError(
+                f"--resume continues {run_dir} as it was started ({flag} {saved.get(key)!r}): drop {flag} {given!r}, "
+                "or start a new run without --resume"
+            )
+    if LEMUR.checkpoint_dirs(run_dir):
         lemur = LEMUR.load(run_dir, verbose=args.verbose)
-        return lemur, run_dir, saved.get("n_timesteps")
+    else:
+        # Killed before its first checkpoint: start again from step 0 in the same folder, keeping the labels on disk.
+        config = parse_config(saved_config, where=f"{run_dir / CONFIG_FILE}")
+        lemur = algorithm_class(saved["algo"])(
+            saved["env"], config, run_dir, seed=saved["seed"], algo=saved["algo"], verbose=args.verbose
+        )
+        labels = sum(lemur.queries_used().values())
+        print(f"{run_dir} has no checkpoint yet: restarting it from the beginning, reusing its {labels} labels on disk")
+    target = saved.get("n_timesteps")
+    if args.n_timesteps is not None and args.n_timesteps != target:
+        if args.n_timesteps < lemur.num_timesteps:
+            raise ConfigError(
+                f"-n {args.n_timesteps} is below the {lemur.num_timesteps} MORL steps {run_dir} has done: "
+                "give a larger -n, or drop -n to finish the run's own budget"
+            )
+        print(f"-n {args.n_timesteps} with --resume: {run_dir} continues to {args.n_timesteps} MORL steps (was {target})")
+        target = args.n_timesteps
+        write_yaml(run_dir / ARGS_FILE, {**saved, "n_timesteps": target})
+    elif (run_dir / RESULTS_FILE).exists() and lemur.num_timesteps >= (target or 0):
+        print(f"{run_dir} already finished its {target} MORL steps: re-evaluating it (give -n N to train it further)")
+    return lemur, run_dir, target
+
+
+def setup(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
+    """Everything that can fail on user input, turned into one-line ConfigErrors, before any env step.
+
+    A new run's folder exists only once its config is valid and its algorithm is built (a failure removes it), so a
+    failed start leaves nothing that ``--resume`` or the run numbering would trip over.
+    """
+    check_args(args)
+    if args.resume:
+        return _resume(args)
+    args.algo = args.algo or "lemur"
+    args.seed = 0 if args.seed is None else args.seed
     if args.algo not in ALGOS:
         raise ConfigError(
             f"unknown --algo {args.algo!r}: use one of {', '.join(ALGOS)} (configs: {', '.join(available_algos())})"
@@ -95,23 +159,28 @@ def setup(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
     config = load_zoo_config(args.algo, args.env, args.conf_file, args.hyperparams)
     if args.n_timesteps is not None:
         config.n_timesteps = args.n_timesteps
-    run_dir = next_run_dir(Path(args.log_folder), args.algo, args.env)
-    run_dir.mkdir(parents=True)
-    write_yaml(run_dir / "config.yml", config.to_dict())
-    write_yaml(run_dir / ARGS_FILE, {**vars(args), "run_dir": str(run_dir), "n_timesteps": config.n_timesteps})
-    lemur = algorithm_class(args.algo)(args.env, config, run_dir, seed=args.seed, algo=args.algo, verbose=args.verbose)
+    log_folder = Path(args.log_folder)
+    run_dir = path_under(log_folder, *next_run_dir(log_folder, args.algo, args.env).relative_to(log_folder).parts)
+    created = not run_dir.exists()
+    try:
+        lemur = algorithm_class(args.algo)(args.env, config, run_dir, seed=args.seed, algo=args.algo, verbose=args.verbose)
+        write_yaml(run_dir / CONFIG_FILE, config.to_dict())
+        write_yaml(run_dir / ARGS_FILE, {**vars(args), "run_dir": str(run_dir), "n_timesteps": config.n_timesteps})
+    except BaseException:
+        if created:
+            shutil.rmtree(run_dir, ignore_errors=True)
+        raise
     return lemur, run_dir, config.n_timesteps
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = build_parser().parse_args(argv)
-    if args.threads:
-        th.set_num_threads(args.threads)
     try:
         lemur, run_dir, n_timesteps = setup(args)
     except (ConfigError, ValueError, FileNotFoundError) as error:
-        print(f"error: {error}", file=sys.stderr)
+        print(f"error: {' '.join(str(error).split())}", file=sys.stderr)
         raise SystemExit(2) from None
+    th.set_num_threads(args.threads)
     print(f"run directory: {run_dir}")
     try:
         lemur.start_labelling(args.host, args.port)

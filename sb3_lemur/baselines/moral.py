@@ -37,6 +37,7 @@ from sb3_lemur.preferences.segments import SegmentBatch
 from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
+from sb3_lemur.safe_paths import path_under
 
 ARTEFACT_DIR = "moral"  # inside the checkpoint folder
 # Seed offsets of the pre-MORL stage's envs and networks, per teacher index.
@@ -149,7 +150,7 @@ class MORAL(LEMUR):
         action_dim = 1 if isinstance(action_space, spaces.Discrete) else int(np.prod(action_space.shape))
         self.datasets = {
             name: PreferenceDataset.open_or_create(
-                self.run_dir / "preferences" / name, name, self.obs_dim, action_dim, config.segment_length
+                path_under(self.run_dir, "preferences", name), name, self.obs_dim, action_dim, config.segment_length
             )
             for name in self.active
         }
@@ -265,7 +266,7 @@ class MORAL(LEMUR):
     def _stage_logger(self, model: BaseAlgorithm, name: str) -> None:
         """Log an expert's or a generator's SB3 training keys to ``run_dir/moral/<name>/`` (CSV, TensorBoard)."""
         formats = [f for f in self.log_formats if f != "stdout"]
-        model.set_logger(configure(str(self.run_dir / ARTEFACT_DIR / name), formats))
+        model.set_logger(configure(str(path_under(self.run_dir, ARTEFACT_DIR, name)), formats))
 
     def _off_policy_kwargs(self, net_arch: list[int]) -> dict[str, Any]:
         return dict(

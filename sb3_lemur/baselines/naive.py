@@ -8,10 +8,11 @@ import numpy as np
 import torch as th
 
 from sb3_lemur.preferences.teachers import Teacher
-from sb3_lemur.reward_learner import PreferenceRewardLearner
+from sb3_lemur.reward_learner import PreferenceRewardLearner, asked_per_step
 from sb3_lemur.reward_models.config import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.reward_models.training import FitResult, PreferenceData, PreferenceTrainer
+from sb3_lemur.safe_paths import check_name
 
 POOLED = "pooled"
 
@@ -39,6 +40,7 @@ class PooledRewardLearner(PreferenceRewardLearner):
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
 
     def add_teacher(self, teacher: Teacher, config: RewardModelConfig | None = None) -> TeacherRewardModel:
+        check_name(teacher.name, "teacher name")
         self.panel.add(teacher)
         if POOLED not in self.trainers:
             anchor = self._pooled_anchor if self._pooled_anchor is not None else np.asarray(teacher.anchor)
@@ -57,6 +59,8 @@ class PooledRewardLearner(PreferenceRewardLearner):
             self.vector_reward.add_teacher(model)
         model = self.trainers[POOLED].model
         self.datasets[teacher.name] = self.open_dataset(teacher.name, model)
+        dataset = self.datasets[teacher.name]
+        self.asked_on_disk[teacher.name] = asked_per_step(dataset.steps, dataset.query_ids)
         return model
 
     def model(self, name: str) -> TeacherRewardModel:
@@ -65,9 +69,16 @@ class PooledRewardLearner(PreferenceRewardLearner):
     def fitted_model(self, name: str) -> TeacherRewardModel | None:
         return self.trainers[POOLED].model if self.fitted[POOLED] else None
 
-    def update(self, epochs: int | None = None, teachers: list[str] | None = None) -> dict[str, FitResult]:
-        """Fit the pooled model on the union of every teacher's labels."""
-        parts = [PreferenceData.from_dataset(d) for d in self.datasets.values() if len(d) > 0]
+    def update(
+        self, epochs: int | None = None, teachers: list[str] | None = None, up_to_step: int | None = None
+    ) -> dict[str, FitResult]:
+        """Fit the pooled model on the union of every teacher's labels (given at steps up to ``up_to_step``)."""
+        parts = []
+        for dataset in self.datasets.values():
+            keep = np.ones(len(dataset), dtype=bool) if up_to_step is None else dataset.steps <= up_to_step
+            if keep.any():
+                data = PreferenceData.from_dataset(dataset)
+                parts.append(type(data)(*(getattr(data, key)[keep] for key in data.__dataclass_fields__)))
         if not parts:
             return {}
         trainer = self.trainers[POOLED]

@@ -15,7 +15,6 @@ Each option defaults to SB3's behaviour; together they reproduce morl-baselines'
   policies are about 4.5 times noisier).
 """
 
-
 from __future__ import annotations
 
 from typing import Any
@@ -294,5 +293,3 @@ def uses_member_sac(kwargs: dict[str, Any]) -> bool:
     """Whether SAC keyword arguments ask for a :class:`MemberSAC` option (set to a non-default value)."""
     defaults = {"ent_coef_learning_rate": None, "actor_update_freq": 1, "vector_critic": False, "network_init": "sb3"}
     return any(key in kwargs and kwargs[key] != defaults[key] for key in MEMBER_SAC_OPTIONS)
-
-

@@ -70,7 +70,8 @@ import struct
 import time
 import warnings
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 from pathlib import Path
 from typing import Any
 
@@ -154,9 +155,9 @@ class RecordScan:
         short or fails its CRC, with nothing valid after it), or None
     """
 
-    payloads: list[memoryview] = field(default_factory=list)
-    frames: list[tuple[int, int]] = field(default_factory=list)
-    damaged: list[tuple[int, int]] = field(default_factory=list)
+    payloads: list[memoryview] = dataclass_field(default_factory=list)
+    frames: list[tuple[int, int]] = dataclass_field(default_factory=list)
+    damaged: list[tuple[int, int]] = dataclass_field(default_factory=list)
     torn_tail: int | None = None
 
 

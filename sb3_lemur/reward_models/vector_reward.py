@@ -13,6 +13,7 @@ from sb3_lemur.atomic_io import torch_save_atomically, write_atomically
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.reward_models.config import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
+from sb3_lemur.safe_paths import path_under
 
 MODEL_FORMAT_VERSION = 1
 
@@ -125,7 +126,7 @@ class VectorRewardModel(TransitionReward):
         path = Path(directory)
         path.mkdir(parents=True, exist_ok=True)
         for model in self.models:
-            save_teacher_model(model, path / f"{model.teacher_name}.pt")
+            save_teacher_model(model, path_under(path, f"{model.teacher_name}.pt"))
         index = {"format": MODEL_FORMAT_VERSION, "teachers": self.teacher_names, "version": self.version}
         write_atomically(path / "vector_reward.json", json.dumps(index, indent=2))
 
@@ -145,7 +146,9 @@ class VectorRewardModel(TransitionReward):
         if not index_file.exists():
             raise FileNotFoundError(f"{index_file} not found: {path} does not hold a saved VectorRewardModel")
         index = json.loads(index_file.read_text())
-        models = [load_teacher_model(path / f"{name}.pt", obs_dim, action_dim, device) for name in index["teachers"]]
+        models = [
+            load_teacher_model(path_under(path, f"{name}.pt"), obs_dim, action_dim, device) for name in index["teachers"]
+        ]
         vector_reward = cls(models)
         vector_reward.version = int(index.get("version", 0)) + 1
         return vector_reward
