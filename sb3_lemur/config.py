@@ -452,6 +452,9 @@ def read_zoo_file(file: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, d
         if not base_file.exists():
             raise ConfigError(f"{file.name}: base_config {base_name!r} has no file {base_file}")
         blocks = read_zoo_file(base_file, (*_seen, file))
+    for env_id, block in data.items():
+        if block is not None and not isinstance(block, dict):
+            raise ConfigError(f"{file.name}: the block of {env_id!r} must be a mapping of keys to values, got {block!r}")
     for env_id in sorted(set(blocks) | set(data)):
         blocks[env_id] = deep_merge(deep_merge(blocks.get(env_id, {}), all_envs), data.get(env_id) or {})
     return blocks

@@ -21,6 +21,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("run_dir")
     parser.add_argument("--episodes", type=int, default=5, help="deterministic episodes per member")
     args = parser.parse_args(argv)
+    if args.episodes < 1:
+        print(f"error: --episodes must be a positive number of episodes per member, got {args.episodes}", file=sys.stderr)
+        raise SystemExit(2)
     try:
         lemur = LEMUR.load(args.run_dir, log_formats=["csv"], verbose=0)
     except (ConfigError, ValueError, FileNotFoundError) as error:

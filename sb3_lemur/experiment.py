@@ -83,6 +83,8 @@ STATUSES = ("done", "skipped", "resumed", "failed")
 BACKENDS = ("local", "ray")
 RAY_MISSING = "--backend ray needs Ray: install the ray extra: pip install 'sb3-lemur[ray]'"
 CONFIG_FILE = "config.yml"
+# The checkpoint folders LEMUR.load accepts, newest first.
+CHECKPOINTS = ("checkpoint", "checkpoint.prev", "checkpoint.old")
 
 
 class ExperimentError(ValueError):
@@ -356,7 +358,8 @@ def has_checkpoint(run_dir: Path) -> bool:
     """Whether ``train --resume`` can continue the run: ``args.yml`` and ``config.yml`` written (train writes them after
     validation, before any work). A run killed before its first checkpoint resumes too: it restarts from the beginning
     and keeps its labels (see the README, "Runs, logs, results, resume")."""
-    return (run_dir / ARGS_FILE).is_file() and (run_dir / CONFIG_FILE).is_file()
+    checkpointed = any((run_dir / name / "lemur.json").is_file() for name in CHECKPOINTS)
+    return (run_dir / ARGS_FILE).is_file() and ((run_dir / CONFIG_FILE).is_file() or checkpointed)
 
 
 def run_dir_of(log_folder: Path, entry: RunEntry) -> Path:

@@ -94,6 +94,7 @@ class LearnedVectorReward(gym.Wrapper):
                 "subclass sb3_lemur.reward_models.base.TransitionReward"
             )
         self.reward_function = reward_function
+        self._check_sizes(env)
         self.device = th.device(device)
         self.reward_dim = int(reward_function.reward_dim)
         if self.reward_dim < 1:
@@ -108,6 +109,21 @@ class LearnedVectorReward(gym.Wrapper):
                 f"({self.reward_dim} entries on the simplex)"
             )
         self._last_obs: np.ndarray | None = None
+
+    def _check_sizes(self, env: gym.Env) -> None:
+        """Refuse a reward function built for observations or actions of another size than the env's."""
+        spaces_of = {"obs_dim": self.observation_space, "action_dim": self.action_space}
+        for attribute, space in spaces_of.items():
+            expected = getattr(self.reward_function, attribute, None)
+            if expected is None or not isinstance(space, (spaces.Box, spaces.Discrete)):
+                continue
+            actual = 1 if isinstance(space, spaces.Discrete) else int(np.prod(space.shape))
+            if int(expected) != actual:
+                what = "observations" if attribute == "obs_dim" else "actions"
+                raise ValueError(
+                    f"reward_function was built for {what} of size {expected} but {env} has {actual}: use a reward "
+                    "model trained on this env"
+                )
 
     def set_member_weight(self, member_weight: Sequence[float] | np.ndarray) -> None:
         """Change the member's weight (passed to the reward function only when it depends on it).

@@ -47,6 +47,16 @@ class VectorRewardModel(TransitionReward):
         return len(self.models)
 
     @property
+    def obs_dim(self) -> int | None:
+        """Observation size the models were built for (None before the first teacher)."""
+        return self.models[0].obs_dim if self.models else None
+
+    @property
+    def action_dim(self) -> int | None:
+        """Action size the models were built for (1 for a discrete action; None before the first teacher)."""
+        return self.models[0].action_dim if self.models else None
+
+    @property
     def teacher_names(self) -> list[str]:
         """Teacher names in component order."""
         return [model.teacher_name for model in self.models]
