@@ -22,7 +22,7 @@ import yaml
 from sb3_lemur.algorithms import ALGORITHMS, algorithm_class
 from sb3_lemur.atomic_io import write_atomically
 from sb3_lemur.config import ConfigError, available_algos, load_zoo_config, parse_config
-from sb3_lemur.lemur import LEMUR
+from sb3_lemur.lemur import CHECKPOINT, LEMUR, drop_lost_progress
 from sb3_lemur.safe_paths import path_under
 
 ALGOS = tuple(ALGORITHMS)
@@ -99,13 +99,14 @@ def check_args(args: argparse.Namespace) -> None:
 def _resume(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
     """``--resume RUN_DIR``: the run as it was started; flags that would change it are refused, ``-n`` is honoured."""
     run_dir = Path(args.resume)
-    if not (run_dir / ARGS_FILE).is_file() or not (run_dir / CONFIG_FILE).is_file():
+    if not (run_dir / ARGS_FILE).is_file():
         raise ConfigError(f"--resume {run_dir}: not a run directory (no {ARGS_FILE}); give LOG_DIR/<algo>/<env>_<n>")
     try:
         saved = yaml.safe_load((run_dir / ARGS_FILE).read_text())
-        saved_config = yaml.safe_load((run_dir / CONFIG_FILE).read_text())
     except yaml.YAMLError as error:
-        raise ConfigError(f"--resume {run_dir}: {ARGS_FILE} or {CONFIG_FILE} is not valid YAML ({error})") from None
+        raise ConfigError(f"--resume {run_dir}: {ARGS_FILE} is not valid YAML ({error})") from None
+    if not isinstance(saved, dict):
+        raise ConfigError(f"--resume {run_dir}: {ARGS_FILE} is not a mapping of the run's arguments")
     for flag, key in (("--algo", "algo"), ("--env", "env"), ("-conf", "conf_file"), ("-params", "hyperparams"),
                       ("--seed", "seed")):  # fmt: skip
         given = getattr(args, key)
@@ -118,7 +119,14 @@ def _resume(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
         lemur = LEMUR.load(run_dir, verbose=args.verbose)
     else:
         # Killed before its first checkpoint: start again from step 0 in the same folder, keeping the labels on disk.
+        try:
+            saved_config = yaml.safe_load((run_dir / CONFIG_FILE).read_text())
+        except (OSError, yaml.YAMLError) as error:
+            raise ConfigError(
+                f"--resume {run_dir}: it has no checkpoint and its {CONFIG_FILE} is unreadable ({error})"
+            ) from None
         config = parse_config(saved_config, where=f"{run_dir / CONFIG_FILE}")
+        drop_lost_progress(run_dir, run_dir / CHECKPOINT, {"num_timesteps": 0, "has_population": False})
         lemur = algorithm_class(saved["algo"])(
             saved["env"], config, run_dir, seed=saved["seed"], algo=saved["algo"], verbose=args.verbose
         )
