@@ -262,7 +262,10 @@ class PreferenceRewardLearner:
             teacher = self.panel[name]
             dataset = self.datasets[name]
             model = self.fitted_model(name)
-            reused = min(n_queries, self.asked_on_disk[name].pop(int(step), 0))
+            on_disk = self.asked_on_disk[name]
+            reused = min(n_queries, on_disk.get(int(step), 0))
+            if reused:  # two sessions at one step (a teacher joining on a feedback step) reuse their own share each
+                on_disk[int(step)] -= reused
             if n_queries == 0:
                 reports[name] = FeedbackReport(asked=0, answered=0, total=len(dataset))
                 continue
