@@ -644,7 +644,8 @@ class LEMUR:
 
     # ------------------------------------------------------------------ logging and results
     def _log_extras(self, logger: Any) -> None:
-        used_now = {} if self.learner is None else self.learner.queries_used(up_to_step=self.num_timesteps)
+        # Labels given so far: a restarted run replaying its past does not count the later ones already on disk.
+        used_now = self.queries_used() if self.learner is None else self.learner.queries_used(up_to_step=self.num_timesteps)
         for name, used in used_now.items():
             logger.record(f"reward/{name}_queries", used)
             if self.learner is not None and name in self.learner.asynchronous_teachers():

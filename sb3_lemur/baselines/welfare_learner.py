@@ -172,8 +172,11 @@ class WelfareRewardLearner(PreferenceRewardLearner):
         """Welfare labels stored (over the whole run)."""
         return len(self.datasets[WELFARE]) if WELFARE in self.datasets else 0
 
-    def queries_used(self) -> dict[str, int]:
-        """Per teacher, the welfare queries it judged: those answered since it joined."""
+    def queries_used(self, up_to_step: int | None = None) -> dict[str, int]:
+        """Per teacher, the welfare queries it judged: those answered since it joined.
+
+        :param up_to_step: accepted for the interface, not applied (FPbRL's welfare sessions are its own)
+        """
         total = self.welfare_queries_used()
         return {name: total - self.join_offsets.get(name, 0) for name in self.teacher_names}
 
