@@ -22,6 +22,20 @@ from sb3_lemur.reward_models.vector_reward import VectorRewardModel, load_teache
 from sb3_lemur.safe_paths import check_name, path_under
 
 
+def preference_data(dataset: PreferenceDataset, up_to_step: int | None = None) -> PreferenceData:
+    """A dataset's labels as training arrays, only those given at steps up to ``up_to_step`` if it is given.
+
+    :param dataset: the teacher's dataset
+    :param up_to_step: the last env step whose labels are used (a restarted run replaying its past)
+    """
+    data = PreferenceData.from_dataset(dataset)
+    if up_to_step is None or not np.any(dataset.steps > up_to_step):
+        return data
+    keep = dataset.steps <= up_to_step
+    values = (getattr(data, key) for key in data.__dataclass_fields__)
+    return type(data)(*(None if value is None else value[keep] for value in values))
+
+
 def asked_per_step(steps: np.ndarray, query_ids: np.ndarray) -> dict[int, int]:
     """How many queries were asked at each env step, from a dataset's stored labels.
 
@@ -318,12 +332,7 @@ class PreferenceRewardLearner:
                     fields = (getattr(dataset, f, None) for f in PreferenceData.__dataclass_fields__)
                     data = PreferenceData(*(None if x is None else np.array(x) for x in fields))
             else:
-                data = PreferenceData.from_dataset(dataset)
-                if up_to_step is not None and np.any(dataset.steps > up_to_step):
-                    keep = dataset.steps <= up_to_step
-                    data = type(data)(
-                        *(None if x is None else x[keep] for x in (getattr(data, k) for k in data.__dataclass_fields__))
-                    )
+                data = preference_data(dataset, up_to_step)
                 if len(data) == 0:
                     continue
             results[name] = trainer.fit(data, n_epochs)

@@ -8,7 +8,7 @@ import numpy as np
 import torch as th
 
 from sb3_lemur.preferences.teachers import Teacher
-from sb3_lemur.reward_learner import PreferenceRewardLearner, asked_per_step
+from sb3_lemur.reward_learner import PreferenceRewardLearner, asked_per_step, preference_data
 from sb3_lemur.reward_models.config import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.reward_models.training import FitResult, PreferenceData, PreferenceTrainer
@@ -73,12 +73,8 @@ class PooledRewardLearner(PreferenceRewardLearner):
         self, epochs: int | None = None, teachers: list[str] | None = None, up_to_step: int | None = None
     ) -> dict[str, FitResult]:
         """Fit the pooled model on the union of every teacher's labels (given at steps up to ``up_to_step``)."""
-        parts = []
-        for dataset in self.datasets.values():
-            keep = np.ones(len(dataset), dtype=bool) if up_to_step is None else dataset.steps <= up_to_step
-            if keep.any():
-                data = PreferenceData.from_dataset(dataset)
-                parts.append(type(data)(*(getattr(data, key)[keep] for key in data.__dataclass_fields__)))
+        parts = [preference_data(d, up_to_step) for d in self.datasets.values()]
+        parts = [part for part in parts if len(part) > 0]
         if not parts:
             return {}
         trainer = self.trainers[POOLED]

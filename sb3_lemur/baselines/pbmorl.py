@@ -36,7 +36,7 @@ from sb3_lemur.baselines.naive import POOLED, PooledRewardLearner
 from sb3_lemur.lemur import LEMUR
 from sb3_lemur.preferences.query_sampling import make_query_sampler
 from sb3_lemur.preferences.teachers import TeacherPanel
-from sb3_lemur.reward_learner import PreferenceRewardLearner
+from sb3_lemur.reward_learner import PreferenceRewardLearner, preference_data
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.reward_models.training import FitResult, PreferenceData
@@ -119,12 +119,16 @@ class PbMORLNaiveLearner(PooledRewardLearner):
             self.vector_reward = NativeObjectiveReward([], conditioning=conditioning)  # type: ignore[assignment]
         return super().add_teacher(teacher, config)
 
-    def update(self, epochs: int | None = None, teachers: list[str] | None = None) -> dict[str, FitResult]:
-        """Fit the shared model on the union of the labels, each projected on its teacher's anchor."""
-        names = [name for name, dataset in self.datasets.items() if len(dataset) > 0]
+    def update(
+        self, epochs: int | None = None, teachers: list[str] | None = None, up_to_step: int | None = None
+    ) -> dict[str, FitResult]:
+        """Fit the shared model on the union of the labels (up to ``up_to_step``), each projected on its teacher's
+        anchor."""
+        data = {name: preference_data(dataset, up_to_step) for name, dataset in self.datasets.items()}
+        names = [name for name, part in data.items() if len(part) > 0]
         if not names:
             return {}
-        parts = [PreferenceData.from_dataset(self.datasets[name]) for name in names]
+        parts = [data[name] for name in names]
         union = PreferenceData.concatenate(parts, self.trainers[POOLED].model.native_dim)
         rows = [np.asarray(self.panel[name].anchor, dtype=np.float32) for name in names]
         anchors = np.concatenate([np.repeat(row[None], len(part), axis=0) for row, part in zip(rows, parts)])
