@@ -171,3 +171,12 @@ def test_no_file_is_written_outside_the_run_directory(tmp_path: Path) -> None:
         path_under(run_root, "..", "x")
     outside_after = {p for p in tmp_path.rglob("*") if run_root not in p.parents and p != run_root}
     assert outside_after == outside_before, sorted(map(str, outside_after - outside_before))
+
+
+def test_every_shipped_config_and_its_defaults_pass_the_rules() -> None:
+    """The rules accept every shipped block, and every default (what config.yml holds and a resume re-validates)."""
+    from sb3_lemur.config import available_algos, configured_envs
+
+    for algo in available_algos():
+        for env_id in configured_envs(algo):
+            parse_config(load_zoo_config(algo, env_id).to_dict(), where=f"{algo} {env_id}")
