@@ -451,7 +451,6 @@ class LEMUR:
         store = self.query_store()
         for name, n_queries in due.items():
             self.learner.collect(store, n_queries, step, teachers=[name])
-        waiting = set(self.learner.asynchronous_teachers())
         refit = self.config.human.refit_labels
         fits = self.learner.update(
             teachers=[

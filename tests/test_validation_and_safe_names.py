@@ -175,8 +175,10 @@ def test_no_file_is_written_outside_the_run_directory(tmp_path: Path) -> None:
 
 def test_every_shipped_config_and_its_defaults_pass_the_rules() -> None:
     """The rules accept every shipped block, and every default (what config.yml holds and a resume re-validates)."""
-    from sb3_lemur.config import available_algos, configured_envs
+    from sb3_lemur.config import ZOO_CONFIG_DIR, read_zoo_file
 
-    for algo in available_algos():
-        for env_id in configured_envs(algo):
-            parse_config(load_zoo_config(algo, env_id).to_dict(), where=f"{algo} {env_id}")
+    files = sorted(ZOO_CONFIG_DIR.glob("*.yml")) + sorted(ZOO_CONFIG_DIR.glob("*/*.yml"))
+    assert files
+    for file in files:
+        for env_id in read_zoo_file(file):
+            parse_config(load_zoo_config(file.stem, env_id, file).to_dict(), where=f"{file} {env_id}")
