@@ -130,7 +130,8 @@ def drop_lost_progress(run_dir: Path, checkpoint: Path, state: dict[str, Any]) -
         run_dir / "progress.csv", "population/env_steps", state["num_timesteps"] if state["has_population"] else -1
     )
     population_file = checkpoint / "population" / "population.json"
-    member_steps = json.loads(population_file.read_text())["member_timesteps"] if population_file.exists() else []
+    # Populations of one learner (Envelope, PPO) keep no per-member counters: their members log nothing of their own.
+    member_steps = json.loads(population_file.read_text()).get("member_timesteps", []) if population_file.exists() else []
     for member_log in run_dir.glob("member_*/progress.csv"):
         index = int(member_log.parent.name.rsplit("_", 1)[1])
         done = member_steps[index] if index < len(member_steps) else -1

@@ -389,8 +389,8 @@ class PreferenceRewardLearner:
             state = th.load(path_under(path, f"{name}.optim.pt"), map_location=self.device, weights_only=False)
             trainer.optimizer.load_state_dict(state["optimizer"])
             self.fitted[name] = bool(state["fitted"])
-            teacher = self.panel[name]
-            if is_asynchronous(teacher) and self.fitted[name]:
+            teacher = self.panel[name] if name in self.panel.names else None  # a pooled model has no teacher of its own
+            if teacher is not None and is_asynchronous(teacher) and self.fitted[name]:
                 teacher.fitted = True  # type: ignore[attr-defined]
                 self.vector_reward.set_muted(name, False)
         self.vector_reward.bump_version()

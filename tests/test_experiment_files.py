@@ -236,7 +236,7 @@ def test_morals_stage_2_sac_uses_appendix_f_settings():
     kwargs = moral._member_kwargs()
     assert kwargs["learning_rate"] == 3e-4 and kwargs["batch_size"] == 256  # the paper's MORAL stage-2 table
     assert "critic_learning_rate" not in kwargs and "target_entropy_scale" not in kwargs
-    assert load_zoo_config("lemur", CHEETAH).member.batch_size == 1024  # LEMUR's members differ
+    assert load_zoo_config("lemur", CHEETAH).member.critic_learning_rate == 1e-3  # LEMUR's members differ (own Q LR)
 
 
 # ---------------------------------------------------------------------- evaluation protocol
