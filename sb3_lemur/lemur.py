@@ -555,7 +555,8 @@ class LEMUR:
             verbose=self.verbose,
         )  # fmt: skip
         population.on_log = self._log_extras
-        self.buffer = population.storage  # the batched engine regroups it into one column per member
+        if population.shared_buffer:
+            self.buffer = population.storage  # the batched engine regroups it into one column per member
         self.buffer._weight = None  # the explorer's 1-dim weight; members sample through their own views
         return population
 
