@@ -190,7 +190,7 @@ def test_policy_on_learned_rewards_survives_longer_than_random(tmp_path, one_tor
     teachers = TeacherPanel([ScriptedTeacher("A", [0.7, 0.3], seed=0), ScriptedTeacher("B", [0.3, 0.7], seed=1)])
     config = RewardModelConfig(hidden_sizes=[32, 32], learning_rate=1e-3)
     learner = PreferenceRewardLearner(teachers, env.observation_space, env.action_space, tmp_path, config, 10, seed=0)
-    learner.collect(buffer, 100, step=0)
+    learner.collect(buffer, 200, step=0)
     learner.update(epochs=30)
     with th.no_grad():
         n = buffer.size()
