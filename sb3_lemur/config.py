@@ -205,19 +205,20 @@ _SECTIONS = {
 }
 # Range of every number in the config, by dotted key (fnmatch patterns, first match wins); types come from the
 # dataclasses' annotations. Lists of numbers (net_arch, hidden_sizes) follow their key's rule element by element.
-_FREE_KEYS = ("ref_point", "teachers.weights", "teachers.schedule", "fpbrl.ggf_weights", "env_kwargs")
+# Keys checked by their own dataclass (with its own message) or free of any range.
+_FREE_KEYS = ("ref_point", "teachers.weights", "teachers.schedule", "fpbrl.ggf_weights", "fpbrl.return_decay", "env_kwargs")
 _RANGES: tuple[tuple[str, str], ...] = (
     ("*gamma", "(0, 1]"), ("*tau", "(0, 1]"), ("*gae_lambda", "(0, 1]"), ("*[._]eps", "[0, 1]"), ("*exploration_*", "[0, 1]"),
     ("explorer_steps", ">= 0"), ("total_queries", ">= 0"), ("checkpoint_freq", ">= 0"), ("*learning_starts", ">= 0"),
     ("*start_step", ">= 0"), ("*weight_decay", ">= 0"), ("*delta", ">= 0"), ("*homotopy_steps", ">= 0"),
     ("*ent_coef", ">= 0"), ("population.update_passes", ">= 0"), ("population.neighborhood_size", ">= 0"),
-    ("reward_model.epochs_update", ">= 0"), ("fpbrl.return_decay", "[0, 1)"), ("human.port", ">= 0"),
+    ("reward_model.epochs_update", ">= 0"), ("human.port", ">= 0"),
     ("*validation_fraction", "[0, 1)"), ("*early_stopping_patience", ">= 0"),
     ("*", "> 0"),  # every other number is a size, a count, a number of steps or a rate
 )  # fmt: skip
 _IN_RANGE = {
     "(0, 1]": lambda v: 0 < v <= 1, "[0, 1]": lambda v: 0 <= v <= 1, "[0, 1)": lambda v: 0 <= v < 1,
-    ">= 0": lambda v: v >= 0, "> 0": lambda v: v > 0,
+    ">= 0": lambda v: v >= 0, "> 0": lambda v: v > 0, ">= 1": lambda v: v >= 1,
 }  # fmt: skip
 
 
@@ -239,6 +240,8 @@ def _checked_number(value: Any, kind: str, key: str) -> int | float:
     is_number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
     integral = is_number and float(value).is_integer()
     rule = _range_of(key)
+    if kind == "int" and rule == "> 0":
+        rule = ">= 1"
     if kind == "int" and not integral or kind == "float" and not (is_number and np.isfinite(value)):
         hint = " (YAML reads 1e4 as a string: write 10000 or 1.0e4)" if isinstance(value, str) and _numeric(value) else ""
         raise ConfigError(f"{key} must be {'an integer' if kind == 'int' else 'a number'} {rule}, got {value!r}{hint}")

@@ -9,6 +9,7 @@ import random
 import shutil
 import time
 import warnings
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -851,7 +852,17 @@ class LEMUR:
                 return cls._load_checkpoint(checkpoint, Path(run_dir), log_formats, verbose)
             except ConfigError:
                 raise
-            except Exception as error:  # noqa: BLE001  (any failure to read a file of the folder means it is damaged)
+            except (
+                CorruptCheckpointError,
+                OSError,
+                EOFError,
+                json.JSONDecodeError,
+                pickle.UnpicklingError,
+                zipfile.BadZipFile,
+                RuntimeError,
+            ) as error:
+                # A file that cannot be read (torch and SB3 raise RuntimeError / BadZipFile on a damaged archive); any
+                # other exception is a bug and propagates, leaving the folders as they are.
                 message = f"checkpoint {checkpoint} is damaged: {error}"
                 errors.append(message)
                 damaged = checkpoint.with_name(f"{checkpoint.name}.corrupt-{time.strftime('%Y%m%dT%H%M%S')}")

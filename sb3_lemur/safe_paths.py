@@ -28,7 +28,7 @@ def check_name(value: object, key: str) -> str:
     :raises UnsafeNameError: when it is not a string of the safe character set
     """
     if not isinstance(value, str) or not SAFE_NAME.fullmatch(value) or ".." in value:
-        raise UnsafeNameError(f"{key} must be {SAFE_NAME_RULE} (it names files), got {value!r}")
+        raise UnsafeNameError(f"{key} must be {SAFE_NAME_RULE} (it becomes a file or folder name), got {value!r}")
     return value
 
 

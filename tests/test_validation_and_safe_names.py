@@ -48,22 +48,22 @@ def cli_cases(tmp_path: Path) -> list[tuple[list[str], str]]:
         (["-conf", str(tmp_path)], "is not a file"),
         (["-conf", str(not_a_mapping)], "the block of 'mo-two-goal-point-v0' must be a mapping"),
         (["-params", "segment_length:500"], "segment_length 500 is longer than mo-two-goal-point-v0's episodes"),
-        (["-params", "queries_per_session:0"], "queries_per_session must be > 0"),
-        (["-params", "member.batch_size:0"], "member.batch_size must be > 0"),
-        (["-params", "buffer_size:0"], "buffer_size must be > 0"),
-        (["-params", "population.pop_size:three"], "population.pop_size must be an integer > 0, got 'three'"),
-        (["-params", "population.pop_size:0"], "population.pop_size must be > 0"),
-        (["-params", "eval_episodes:0"], "eval_episodes must be > 0"),
-        (["-params", "n_timesteps:-1"], "n_timesteps must be > 0"),
+        (["-params", "queries_per_session:0"], "queries_per_session must be >= 1"),
+        (["-params", "member.batch_size:0"], "member.batch_size must be >= 1"),
+        (["-params", "buffer_size:0"], "buffer_size must be >= 1"),
+        (["-params", "population.pop_size:three"], "population.pop_size must be an integer >= 1, got 'three'"),
+        (["-params", "population.pop_size:0"], "population.pop_size must be >= 1"),
+        (["-params", "eval_episodes:0"], "eval_episodes must be >= 1"),
+        (["-params", "n_timesteps:-1"], "n_timesteps must be >= 1"),
         (["-params", "n_timesteps:2.5"], "n_timesteps must be an integer"),
         (["-params", "n_timesteps:1e4"], "YAML reads 1e4 as a string"),
         (["-params", "total_queries:-3"], "total_queries must be >= 0"),
         (["-params", "member.gamma:1.5"], "member.gamma must be in (0, 1]"),
         (["-params", "member.learning_rate:0"], "member.learning_rate must be > 0"),
-        (["-params", "member.net_arch:[64, -1]"], "member.net_arch must be > 0"),
+        (["-params", "member.net_arch:[64, -1]"], "member.net_arch must be >= 1"),
         (["-params", "reward_model.hidden_sizes:[]"], "reward_model.hidden_sizes must be a non-empty list"),
-        (["-params", "reward_model.epochs_first:0"], "reward_model.epochs_first must be > 0"),
-        (["-params", "explorer.k:0"], "explorer.k must be > 0"),
+        (["-params", "reward_model.epochs_first:0"], "reward_model.epochs_first must be >= 1"),
+        (["-params", "explorer.k:0"], "explorer.k must be >= 1"),
         (["-params", "relabel_all:maybe"], "relabel_all must be true or false"),
         (["-params", "query_sampler:7"], "query_sampler must be a string"),
         (["-params", "population.pop_size:[1"], "the value is not valid YAML"),
@@ -116,7 +116,7 @@ def test_api_bad_inputs_raise_before_any_work(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"teachers\[0\].name must be"):
         LEMUR(ENV_ID, config, tmp_path / "b", teachers=[bad, ScriptedTeacher("B", [0.2, 0.8])], verbose=0)
     assert not (tmp_path / "b").exists()
-    with pytest.raises(ConfigError, match="member.batch_size must be > 0"):
+    with pytest.raises(ConfigError, match="member.batch_size must be >= 1"):
         parse_config({**config.to_dict(), "member": {**config.to_dict()["member"], "batch_size": 0}})
     lemur = LEMUR(ENV_ID, config, tmp_path / "c", verbose=0)
     with pytest.raises(ValueError, match="n_queries must be a non-negative integer"):

@@ -700,10 +700,11 @@ class PreferenceDataset:
             raise ValueError(f"cannot remove query {query_id} from {self.labels_path}: the last stored query is {last}")
         with open(self.labels_path, "r+b") as file:
             data = file.read()
-            payloads, valid_length = scan_records(data)
-            if valid_length != self._file_length or len(payloads) != self._size:
+            scan = scan_records(data)
+            intact = not scan.damaged and scan.torn_tail is None
+            if not intact or len(data) != self._file_length or len(scan.frames) != self._size:
                 raise ValueError(f"{self.labels_path} changed since it was opened: reopen it with PreferenceDataset.open")
-            last_start = valid_length - len(payloads[-1]) - RECORD_HEADER.size
+            last_start = scan.frames[-1][0]
             file.truncate(last_start)
             file.flush()
             os.fsync(file.fileno())
