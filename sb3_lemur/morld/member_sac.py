@@ -210,12 +210,11 @@ class MemberSAC(TwoRateSAC):
         self.ent_coef_optimizer.step()
         return ent_coef
 
-    def _actor_step(self, observations: th.Tensor, ent_coef: th.Tensor | None) -> th.Tensor:
-        """One actor step (and, if ``ent_coef`` is None, an entropy step first); returns the coefficient used."""
+    def _actor_step(self, observations: th.Tensor) -> None:
+        """One entropy-coefficient step, then one actor step, on a fresh policy sample (MO-SAC's delayed update)."""
         actions_pi, log_prob = self.actor.action_log_prob(observations)
         log_prob = log_prob.reshape(-1, 1)
-        if ent_coef is None:
-            ent_coef = self._entropy_step(log_prob)
+        ent_coef = self._entropy_step(log_prob)
         q_values_pi = th.cat(self.critic(observations, actions_pi), dim=1)
         min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
         actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
@@ -223,13 +222,15 @@ class MemberSAC(TwoRateSAC):
         self.actor.optimizer.zero_grad()
         actor_loss.backward()
         self.actor.optimizer.step()
-        return ent_coef
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        if not self.vector_critic and self.actor_update_freq == 1:
-            return super().train(gradient_steps, batch_size)  # plain SB3 SAC (with the learning-rate options)
         if self.vector_critic:
             self._sync_weight()
+        if self.actor_update_freq == 1:
+            # SB3's own update (a vector critic scalarises inside its forward; the LR options act through
+            # _update_learning_rate).
+            return super().train(gradient_steps, batch_size)
+        # Delayed actor: the critic steps every gradient step, the actor and the entropy coefficient k times every k-th.
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
@@ -243,11 +244,6 @@ class MemberSAC(TwoRateSAC):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
             ent_coef = th.exp(self.log_ent_coef.detach()) if self.log_ent_coef is not None else self.ent_coef_tensor
-            delayed = k > 1
-            if not delayed:
-                # SB3's order: entropy step, critic step, actor step, all on this batch's policy sample.
-                actions_pi, log_prob = self.actor.action_log_prob(replay_data.observations)
-                ent_coef = self._entropy_step(log_prob.reshape(-1, 1))
             ent_coefs.append(ent_coef.item())
             with th.no_grad():
                 next_actions, next_log_prob = self.actor.action_log_prob(replay_data.next_observations)
@@ -262,17 +258,9 @@ class MemberSAC(TwoRateSAC):
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
-            if not delayed:
-                q_values_pi = th.cat(self.critic(replay_data.observations, actions_pi), dim=1)
-                min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
-                actor_loss = (ent_coef * log_prob.reshape(-1, 1) - min_qf_pi).mean()
-                self._actor_losses.append(actor_loss.item())
-                self.actor.optimizer.zero_grad()
-                actor_loss.backward()
-                self.actor.optimizer.step()
-            elif (self._n_updates + gradient_step) % k == 0:
+            if (self._n_updates + gradient_step) % k == 0:
                 for _ in range(k):  # compensate the delay, as TD3 / MO-SAC
-                    self._actor_step(replay_data.observations, None)
+                    self._actor_step(replay_data.observations)
             if gradient_step % self.target_update_interval == 0:
                 polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
                 polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
