@@ -1,15 +1,18 @@
 # Episodes that end early (issue 15): LEMUR with segments padded by the absorbing state after a termination and the
-# shifted vector reward (the defaults), against the Oracle, on MO-Hopper and MO-LunarLander at budgets that fit 2
-# CPU cores shared with about 6 other jobs (load average 10-12 while these ran). Figures: docs/termination.md.
+# shifted vector reward (the defaults), against the Oracle, on MO-Hopper (the issue's budget) and MO-LunarLander (a
+# small one). Figures: docs/termination.md.
 #
-#   nice -n 5 python -m sb3_lemur.experiment experiments/termination.yml --max-procs 4
-#   python -m sb3_lemur.report logs/termination -o logs/termination/report.md
+#   python -m sb3_lemur.experiment experiments/termination.yml --max-procs 1
+#   python -m sb3_lemur.report logs/termination -o docs/termination/report.md
 #
-# Budgets (the issue asked for about 50k env steps on MO-Hopper; that did not fit this session's machine):
-# MO-Hopper: 2k pre-training + 8k MORL env steps (10k in all), 4 members, member batch 256, turns of 1000 steps,
-# 2 feedback sessions of 200 queries per teacher (400 labels each), H = 50, reward-model epochs 50 first / 20 updates.
-# MO-LunarLander: 1k pre-training + 5k MORL steps, 4 members, batch 256, turns of 1000 steps, 2 sessions of 100 queries
-# (200 labels), the same epochs. Everything else: zoo_configs/lemur.yml.
+# Budgets. MO-Hopper (the issue's: "about 50k env steps"): 10k pre-training + 40k MORL env steps, 6 members, turns of
+# 5000 steps, 4 feedback sessions of 300 queries per teacher at MORL steps 0, 10k, 20k, 30k (1200 labels per teacher,
+# as in the issue's report), H = 50, reward-model epochs 100 first / 30 per update (the zoo's).
+# MO-LunarLander: 5k pre-training + 20k MORL steps, 6 members, turns of 2500 steps, 4 sessions of 100 queries at
+# 0, 5k, 10k, 15k (400 labels per teacher).
+# Members on both envs: the zoo's default member (critic and entropy lr 1e-3, MO-SAC's init, batch 256, SB3's auto
+# entropy target; issue 16's measured values), not the paper's MO-Hopper row (critic lr 1e-4, batch 1024), which learns
+# far slower at this budget. LunarLander's discrete members keep the zoo's row except the batch (256).
 log_dir: logs/termination
 seeds: [0, 1]
 threads_per_run: 1
@@ -17,10 +20,16 @@ runs:
   - name: hopper_lemur
     algo: lemur
     env: mo-hopper-v5
-    params: &hopper ["explorer_steps:2000", "explorer.learning_starts:500", "n_timesteps:8000", "population.pop_size:4", "population.exchange_every:1000", "member.batch_size:256", "queries_per_session:200", "total_queries:400", "feedback_interval:4000", "reward_model.epochs_first:50", "reward_model.epochs_update:20", "checkpoint_freq:2000"]
+    params: &hopper ["explorer_steps:10000", "explorer.learning_starts:1000", "n_timesteps:40000",
+                     "population.exchange_every:5000", "queries_per_session:300", "total_queries:1200",
+                     "feedback_interval:10000", "member.batch_size:256", "member.critic_learning_rate:0.001",
+                     "member.ent_coef_learning_rate:0.001", "member.network_init:mo_sac",
+                     "member.target_entropy_scale:null", "checkpoint_freq:5000"]
   - {name: hopper_oracle, algo: oracle, env: mo-hopper-v5, params: *hopper}
   - name: lunar_lemur
     algo: lemur
     env: mo-lunar-lander-v3
-    params: &lunar ["explorer_steps:1000", "explorer.learning_starts:500", "n_timesteps:5000", "population.pop_size:4", "population.exchange_every:1000", "member.batch_size:256", "queries_per_session:100", "total_queries:200", "feedback_interval:2500", "reward_model.epochs_first:50", "reward_model.epochs_update:20", "checkpoint_freq:2000"]
+    params: &lunar ["explorer_steps:5000", "explorer.learning_starts:1000", "n_timesteps:20000",
+                    "population.exchange_every:2500", "queries_per_session:100", "total_queries:400",
+                    "feedback_interval:5000", "member.batch_size:256", "checkpoint_freq:5000"]
   - {name: lunar_oracle, algo: oracle, env: mo-lunar-lander-v3, params: *lunar}
