@@ -180,15 +180,24 @@ class StackedAdam:
         # Per piece: -lr / bc1 and sqrt(bc2), broadcast over each tensor's trailing axes.
         step_size = (-self.lr / bias_correction1).repeat_interleave(self.pieces).to(device, th.float32)
         bc2 = bias_correction2_sqrt.repeat_interleave(self.pieces).to(device, th.float32)
-        for param, exp_avg, exp_avg_sq in zip(self.tensors, self.exp_avg, self.exp_avg_sq):
-            grad = param.grad
-            if grad is None:
-                continue
-            shape = (-1,) + (1,) * (param.dim() - 1)
-            exp_avg.lerp_(grad, 1 - self.beta1)
-            exp_avg_sq.mul_(self.beta2).addcmul_(grad, grad, value=1 - self.beta2)
-            denom = (exp_avg_sq.sqrt() / bc2.view(shape)).add_(self.eps)
-            param.add_(exp_avg / denom * step_size.view(shape))
+        live = [i for i, param in enumerate(self.tensors) if param.grad is not None]
+        if not live:
+            return
+        params = [self.tensors[i] for i in live]
+        grads = [param.grad for param in params]
+        exp_avgs = [self.exp_avg[i] for i in live]
+        exp_avg_sqs = [self.exp_avg_sq[i] for i in live]
+        shapes = [(-1,) + (1,) * (param.dim() - 1) for param in params]
+        # One multi-tensor kernel call per Adam line (torch's foreach ops), the arithmetic of torch.optim.Adam.
+        th._foreach_lerp_(exp_avgs, grads, 1 - self.beta1)
+        th._foreach_mul_(exp_avg_sqs, self.beta2)
+        th._foreach_addcmul_(exp_avg_sqs, grads, grads, value=1 - self.beta2)
+        denoms = th._foreach_sqrt(exp_avg_sqs)
+        th._foreach_div_(denoms, [bc2.view(shape) for shape in shapes])
+        th._foreach_add_(denoms, self.eps)
+        updates = th._foreach_div(exp_avgs, denoms)
+        th._foreach_mul_(updates, [step_size.view(shape) for shape in shapes])
+        th._foreach_add_(params, updates)
 
 
 def _actor_sources(member: SAC) -> tuple[list[nn.Parameter], list[bool]]:
@@ -442,7 +451,10 @@ class StackedSAC:
         min_q_pi = self.critic_forward(self.critic, batch.observations, actions_pi).min(dim=1).values
         actor_loss = (ent_coef[:, None] * log_prob - min_q_pi).mean(dim=1)
         self.actor_optimizer.zero_grad()
-        actor_loss.sum().backward()
+        # Only the actor's gradients: SB3's backward() also fills the critic's, which its next zero_grad() discards.
+        grads = th.autograd.grad(actor_loss.sum(), self.actor.tensors)
+        for tensor, grad in zip(self.actor.tensors, grads):
+            tensor.grad = grad
         self.actor_optimizer.step()
         self._polyak()
         out.update(critic_loss=critic_loss.detach(), actor_loss=actor_loss.detach(), ent_coef=ent_coef)
@@ -450,11 +462,10 @@ class StackedSAC:
 
     @th.no_grad()
     def _polyak(self) -> None:
-        if len(set(self.taus)) == 1:
-            tau = self.taus[0]
-            for param, target in zip(self.critic.tensors, self.critic_target.tensors):
-                target.mul_(1 - tau)
-                th.add(target, param, alpha=tau, out=target)
+        if len(set(self.taus)) == 1:  # SB3's polyak_update: target <- (1 - tau) target + tau param
+            targets = self.critic_target.tensors
+            th._foreach_mul_(targets, 1 - self.taus[0])
+            th._foreach_add_(targets, self.critic.tensors, alpha=self.taus[0])
             return
         taus = th.tensor(self.taus, device=self.device).repeat_interleave(self.n_critics)
         for param, target in zip(self.critic.tensors, self.critic_target.tensors):
