@@ -53,7 +53,7 @@ mo-halfcheetah-v5:
   teachers:
     - {name: A, weights: [0.6, 0.4]}
     - {name: B, weights: [0.4, 0.6]}
-  ref_point: [-300.0, -300.0]       # our choice: below a random policy's teacher returns (about -140), so every policy counts
+  ref_point: [-950.0, -1310.0]      # the rule (README, Reference points): random policy, 20 episodes: mean -844 / -1229, std 52 / 36
 
 mo-hopper-v5:
   <<: *default
@@ -65,7 +65,7 @@ mo-hopper-v5:
   teachers:
     - {name: A, weights: [0.8, 0.1, 0.1]}
     - {name: B, weights: [0.3, 0.5, 0.2]}
-  ref_point: [-100.0, -100.0]       # our choice: below every teacher return measured (random policy, 5 episodes: 13 to 38)
+  ref_point: [-30.0, -10.0]         # the rule (README, Reference points): random policy, 20 episodes: mean 21.5 / 16.2, std 22.2 / 11.7
 
 mo-lunar-lander-v3:
   <<: *default
@@ -82,7 +82,7 @@ mo-lunar-lander-v3:
   teachers:
     - {name: A, weights: [0.6, 0.3, 0.05, 0.05]}
     - {name: B, weights: [0.6, 0.05, 0.3, 0.05]}
-  ref_point: [-150.0, -150.0]       # our choice: inside a random policy's range (5 episodes: -175 to -76), so crashing adds no volume
+  ref_point: [-190.0, -100.0]       # the rule (README, Reference points): random policy, 20 episodes: mean -82.8 / -73.1, std 48.9 / 9.1
 
 mo-metaworld-drawer-close-v3:
   <<: *default
