@@ -1,5 +1,6 @@
 """sb3-lemur: LEMUR for Stable-Baselines3, multi-objective RL from the preferences of several teachers."""
 
+import sb3_lemur.baselines  # noqa: F401  (registers the baselines' config sections: envelope, ppo, fpbrl, moral)
 import sb3_lemur.envs  # noqa: F401  (registers mo-two-goal-point-v0 and mo-metaworld-drawer-close-v3)
 from sb3_lemur.buffers import MemberBufferView, RelabelingReplayBuffer
 from sb3_lemur.config import LemurConfig, load_zoo_config

@@ -3,21 +3,32 @@
 from __future__ import annotations
 
 import copy
-import fnmatch
-from dataclasses import asdict, dataclass, field, fields
+import importlib.resources
+from dataclasses import asdict, field, fields
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
+from pydantic import model_validator
+from pydantic_core import ArgsKwargs
 
-from sb3_lemur.baselines.settings import EnvelopeConfig, FPbRLConfig, MORALConfig, PPOConfig
 from sb3_lemur.human.settings import HumanConfig
 from sb3_lemur.reward_models.config import RewardModelConfig
 from sb3_lemur.safe_paths import UnsafeNameError, check_name
 from sb3_lemur.scalarization import check_weight
+from sb3_lemur.sections import ConfigError, section, unknown_key_message
 
-ZOO_CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
+
+def _zoo_config_dir() -> Path:
+    """The shipped zoo configs: inside the installed package (a wheel, ``pip install .``), else the repository's
+    top-level ``zoo_configs/`` (a source checkout, ``pip install -e .``)."""
+    packaged = Path(str(importlib.resources.files("sb3_lemur") / "zoo_configs"))
+    if packaged.is_dir():
+        return packaged
+    return Path(__file__).resolve().parent.parent / "zoo_configs"
+
+
+ZOO_CONFIG_DIR = _zoo_config_dir()
 # A zoo file may start from another one: ``base_config: lemur`` makes every env block of ``lemur.yml`` the starting point of
 # the same env's block here (the paper runs every baseline with LEMUR's budgets and settings, so the baselines' files
 # hold only what differs, and cannot drift from LEMUR's). ``all_envs`` is merged into every env block after the base.
@@ -27,11 +38,7 @@ ALL_ENVS_KEY = "all_envs"
 DEFAULT_KEY = "default"
 
 
-class ConfigError(ValueError):
-    """A user mistake in a config file, an override or a CLI argument; the message names the key and the fix."""
-
-
-@dataclass
+@section("teachers")
 class TeacherConfig:
     """One teacher.
 
@@ -51,7 +58,7 @@ class TeacherConfig:
     preset: str = "oracle"
     eps: float | None = None
     start_step: int = 0
-    schedule: list[list[Any]] = field(default_factory=list)
+    schedule: list[Any] = field(default_factory=list)
     scale: float = 1.0
     kind: str = "scripted"
 
@@ -59,7 +66,7 @@ class TeacherConfig:
 TEACHER_KINDS = ("scripted", "human")
 
 
-@dataclass
+@section("population")
 class PopulationConfig:
     """MORL/D settings (see :class:`~sb3_lemur.morld.population.MORLDPopulation`).
 
@@ -82,7 +89,7 @@ class PopulationConfig:
     transfer_rule: str = "morld"
 
 
-@dataclass
+@section("member")
 class MemberConfig:
     """Hyperparameters of every SAC member (SB3 names; ``critic_learning_rate`` sets the Q learning rate apart).
 
@@ -115,7 +122,7 @@ class MemberConfig:
     net_arch: list[int] = field(default_factory=lambda: [256, 256])
 
 
-@dataclass
+@section("explorer")
 class ExplorerConfig:
     """The k-NN state-entropy pre-training explorer (an SB3 SAC)."""
 
@@ -128,7 +135,7 @@ class ExplorerConfig:
     net_arch: list[int] = field(default_factory=lambda: [256, 256])
 
 
-@dataclass
+@section("")
 class LemurConfig:
     """A whole run.
 
@@ -154,10 +161,10 @@ class LemurConfig:
     :param n_envs: parallel training envs
     :param env_kwargs: env constructor arguments
     :param device: torch device
-    :param envelope: Envelope Q-learning (PbMORL on discrete actions)
-    :param ppo: PPO (FPbRL on continuous actions)
-    :param fpbrl: FPbRL's welfare settings
-    :param moral: MORAL's expert, AIRL and active-learning settings
+    :param sections: the registered sections (:func:`register_section`), by key: a baseline's own settings (the
+        ``envelope``, ``ppo``, ``fpbrl`` and ``moral`` sections of :mod:`sb3_lemur.baselines.settings`); each is read
+        as an attribute (``config.moral``) and given as a keyword (``LemurConfig(moral={...})``), and ``config.yml``
+        holds it as a top-level key like any other section
     """
 
     n_timesteps: int = 750_000
@@ -181,113 +188,124 @@ class LemurConfig:
     population: PopulationConfig = field(default_factory=PopulationConfig)
     member: MemberConfig = field(default_factory=MemberConfig)
     explorer: ExplorerConfig = field(default_factory=ExplorerConfig)
-    envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    fpbrl: FPbRLConfig = field(default_factory=FPbRLConfig)
-    moral: MORALConfig = field(default_factory=MORALConfig)
     human: HumanConfig = field(default_factory=HumanConfig)
+    sections: dict[str, Any] = field(default_factory=dict)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _gather_sections(cls, data: Any) -> Any:
+        """The keyword arguments named after registered sections go into ``sections``."""
+        args, kwargs = (data.args, dict(data.kwargs or {})) if isinstance(data, ArgsKwargs) else ((), data)
+        if not isinstance(kwargs, dict):
+            return data
+        kwargs = dict(kwargs)
+        sections = dict(kwargs.pop("sections", None) or {})
+        for name in _REGISTERED:
+            if name in kwargs:
+                sections[name] = kwargs.pop(name)
+        kwargs["sections"] = sections
+        return ArgsKwargs(tuple(args), kwargs) if isinstance(data, ArgsKwargs) else kwargs
+
+    @model_validator(mode="after")
+    def _build_sections(self) -> LemurConfig:
+        unknown = [name for name in self.sections if name not in _REGISTERED]
+        if unknown:
+            raise ValueError(unknown_key_message(unknown[0], list(_top_level_keys()), "LemurConfig"))
+        for name, model in _REGISTERED.items():
+            value = self.sections.get(name)
+            if not isinstance(value, model):
+                if value is not None and not isinstance(value, dict):
+                    raise ValueError(f"{name} must be a mapping of keys to values, got {value!r}")
+                self.sections[name] = model(**(value or {}))
+        return self
+
+    def __getattr__(self, name: str) -> Any:
+        # Only called when normal lookup fails: a registered section (``config.moral``).
+        sections = self.__dict__.get("sections")
+        if sections is None or name.startswith("__"):
+            raise AttributeError(name)
+        if name not in sections and name in _REGISTERED:
+            sections[name] = _REGISTERED[name]()  # registered after this config was made
+        if name in sections:
+            return sections[name]
+        raise AttributeError(
+            f"{type(self).__name__!r} object has no attribute {name!r} (registered sections: {', '.join(_REGISTERED)})"
+        )
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        model = _REGISTERED.get(name)
+        if model is not None and name not in self.__dataclass_fields__:
+            self.sections[name] = value if isinstance(value, model) else model(**value)
+        else:
+            object.__setattr__(self, name, value)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain nested dict (what ``config.yml`` holds)."""
-        return asdict(self)
+        """Plain nested dict (what ``config.yml`` holds): the registered sections as top-level keys."""
+        values = asdict(self)
+        values.update(values.pop("sections"))
+        return values
 
 
-_SECTIONS = {
+# The core's own sections; a baseline adds its section with :func:`register_section`.
+_CORE_SECTIONS: dict[str, type] = {
     "reward_model": RewardModelConfig,
     "population": PopulationConfig,
     "member": MemberConfig,
     "explorer": ExplorerConfig,
-    "envelope": EnvelopeConfig,
-    "ppo": PPOConfig,
-    "fpbrl": FPbRLConfig,
-    "moral": MORALConfig,
     "human": HumanConfig,
 }
-# Range of every number in the config, by dotted key (fnmatch patterns, first match wins); types come from the
-# dataclasses' annotations. Lists of numbers (net_arch, hidden_sizes) follow their key's rule element by element.
-# Keys checked by their own dataclass (with its own message) or free of any range.
-_FREE_KEYS = ("ref_point", "teachers.weights", "teachers.schedule", "fpbrl.ggf_weights", "fpbrl.return_decay", "env_kwargs")
-_RANGES: tuple[tuple[str, str], ...] = (
-    ("*gamma", "(0, 1]"), ("*tau", "(0, 1]"), ("*gae_lambda", "(0, 1]"), ("*[._]eps", "[0, 1]"), ("*exploration_*", "[0, 1]"),
-    ("explorer_steps", ">= 0"), ("total_queries", ">= 0"), ("checkpoint_freq", ">= 0"), ("*learning_starts", ">= 0"),
-    ("*start_step", ">= 0"), ("*weight_decay", ">= 0"), ("*delta", ">= 0"), ("*homotopy_steps", ">= 0"),
-    ("*ent_coef", ">= 0"), ("population.update_passes", ">= 0"), ("population.neighborhood_size", ">= 0"),
-    ("reward_model.epochs_update", ">= 0"), ("human.port", ">= 0"),
-    ("*validation_fraction", "[0, 1)"), ("*early_stopping_patience", ">= 0"),
-    ("*", "> 0"),  # every other number is a size, a count, a number of steps or a rate
-)  # fmt: skip
-_IN_RANGE = {
-    "(0, 1]": lambda v: 0 < v <= 1, "[0, 1]": lambda v: 0 <= v <= 1, "[0, 1)": lambda v: 0 <= v < 1,
-    ">= 0": lambda v: v >= 0, "> 0": lambda v: v > 0, ">= 1": lambda v: v >= 1,
-}  # fmt: skip
+_REGISTERED: dict[str, type] = {}
 
 
-def _range_of(key: str) -> str:
-    rule = next(rule for pattern, rule in _RANGES if fnmatch.fnmatchcase(key, pattern))
-    return rule if rule[0] in "<>" else f"in {rule}"
+def register_section(name: str, model: type) -> type:
+    """Add a section to every config: ``name:`` in a zoo block, ``config.<name>`` on a :class:`LemurConfig`.
+
+    A baseline registers its own section from its own module (the core never imports a baseline); whatever loads a
+    config that uses it (the CLIs, an algorithm's recipe) imports that module first.
+
+    :param name: the section's key
+    :param model: a class declared with :func:`~sb3_lemur.sections.section` under the same name
+    :return: ``model``
+    """
+    if getattr(model, "__section__", None) != name:
+        raise ValueError(f"register_section({name!r}, {model.__name__}): declare it with @section({name!r})")
+    if name in {f.name for f in fields(LemurConfig)}:
+        raise ValueError(f"register_section: {name!r} is a key of LemurConfig itself")
+    known = _REGISTERED.get(name)
+    if known is not None and (known.__module__, known.__qualname__) != (model.__module__, model.__qualname__):
+        raise ValueError(f"register_section: {name!r} is already {known.__module__}.{known.__qualname__}")
+    _REGISTERED[name] = model
+    return model
 
 
-def _numeric(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
+def registered_sections() -> dict[str, type]:
+    """Every section of a config block, core and registered, by key."""
+    return {**_CORE_SECTIONS, **_REGISTERED}
 
 
-def _checked_number(value: Any, kind: str, key: str) -> int | float:
-    """``value`` as an int or float of the key's range (YAML writes 1e6 as a float: integral floats pass as ints)."""
-    is_number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-    integral = is_number and float(value).is_integer()
-    rule = _range_of(key)
-    if kind == "int" and rule == "> 0":
-        rule = ">= 1"
-    if kind == "int" and not integral or kind == "float" and not (is_number and np.isfinite(value)):
-        hint = " (YAML reads 1e4 as a string: write 10000 or 1.0e4)" if isinstance(value, str) and _numeric(value) else ""
-        raise ConfigError(f"{key} must be {'an integer' if kind == 'int' else 'a number'} {rule}, got {value!r}{hint}")
-    number = int(value) if kind == "int" else float(value)
-    if not _IN_RANGE[rule.removeprefix("in ")](number):
-        raise ConfigError(f"{key} must be {rule}, got {value!r}")
-    return number
+def _top_level_keys() -> list[str]:
+    return [f.name for f in fields(LemurConfig) if f.name != "sections"] + list(_REGISTERED)
 
 
-def _checked_value(value: Any, annotation: str, key: str) -> Any:
-    """Check one config value against its dataclass annotation and range; return it converted."""
-    kind = annotation.replace(" | None", "")
-    if kind != annotation and value is None or key in _FREE_KEYS:
-        return value
-    if kind in ("int", "float"):
-        return _checked_number(value, kind, key)
-    if kind in ("list[int]", "list[float]"):
-        if not isinstance(value, (list, tuple)) or not value:
-            raise ConfigError(f"{key} must be a non-empty list of numbers {_range_of(key)}, got {value!r}")
-        return [_checked_number(v, kind[5:-1], key) for v in value]
-    expected = {"bool": bool, "str": str}.get(kind)
-    if expected is not None and not isinstance(value, expected):
-        raise ConfigError(f"{key} must be {'true or false' if expected is bool else 'a string'}, got {value!r}")
-    return value
+def _keys_of(cls: type) -> list[str]:
+    return _top_level_keys() if cls is LemurConfig else [f.name for f in fields(cls)]
 
 
 def _check_keys(values: dict[str, Any], cls: type, where: str) -> None:
-    valid = {f.name for f in fields(cls)}
-    unknown = sorted(set(values) - valid)
-    if unknown:
-        raise ConfigError(f"unknown key {unknown[0]!r} in {where}: valid keys are {', '.join(sorted(valid))}")
+    valid = _keys_of(cls)
+    for key in values:
+        if key not in valid:
+            raise ConfigError(unknown_key_message(key, valid, where))
 
 
-def _build(cls: type, values: dict[str, Any], where: str, prefix: str = "") -> Any:
+def _build(cls: type, values: Any, where: str) -> Any:
     if not isinstance(values, dict):
         raise ConfigError(f"{where} must be a mapping of keys to values, got {values!r}")
     _check_keys(values, cls, where)
-    annotations = {f.name: str(f.type) for f in fields(cls)}
-    try:
-        values = {key: _checked_value(value, annotations[key], prefix + key) for key, value in values.items()}
-    except ConfigError as error:
-        raise ConfigError(f"{where}: {error}") from None
     try:
         return cls(**values)
     except (TypeError, ValueError) as error:
-        raise ConfigError(f"{where}: {error}") from None
+        raise ConfigError(f"{where}: {' '.join(str(error).split())}") from None
 
 
 def parse_config(values: dict[str, Any], where: str = "config") -> LemurConfig:
@@ -298,10 +316,12 @@ def parse_config(values: dict[str, Any], where: str = "config") -> LemurConfig:
     :raises ConfigError: for unknown keys, wrong types, teacher weights of the wrong length or off the simplex, a
         reference point of the wrong dimension
     """
+    if not isinstance(values, dict):
+        raise ConfigError(f"{where} must be a mapping of keys to values, got {values!r}")
     values = copy.deepcopy(values)
     _check_keys(values, LemurConfig, where)
-    for name, cls in _SECTIONS.items():
-        values[name] = _build(cls, values.get(name, {}) or {}, f"{where} [{name}]", f"{name}.")
+    for name, cls in registered_sections().items():
+        values[name] = _build(cls, values.get(name, {}) or {}, f"{where} [{name}]")
     teachers = values.get("teachers") or []
     if teachers == "human":  # ``-params teachers:human``: one person labels, at the centre of the simplex
         teachers = values["teachers"] = [{"name": "human", "kind": "human"}]
@@ -309,7 +329,7 @@ def parse_config(values: dict[str, Any], where: str = "config") -> LemurConfig:
             values["ref_point"] = None  # the env block's reference point was one entry per replaced teacher
     if not isinstance(teachers, list) or not teachers:
         raise ConfigError(f"{where}: 'teachers' must be a non-empty list of {{name, weights}} entries")
-    values["teachers"] = [_build(TeacherConfig, t, f"{where} [teachers[{i}]]", "teachers.") for i, t in enumerate(teachers)]
+    values["teachers"] = [_build(TeacherConfig, t, f"{where} [teachers[{i}]]") for i, t in enumerate(teachers)]
     for i, teacher in enumerate(values["teachers"]):
         try:
             check_name(teacher.name, f"teachers[{i}].name")
@@ -440,7 +460,7 @@ def read_zoo_file(file: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, d
         raise ConfigError(f"config file {file} is not a file: pass -conf FILE.yml")
     try:
         with open(file) as handle:
-            data = yaml.load(handle, Loader=yaml.FullLoader) or {}
+            data = yaml.safe_load(handle) or {}
     except yaml.YAMLError as error:
         raise ConfigError(f"{file} is not valid YAML: {' '.join(str(error).split())}") from None
     except (OSError, UnicodeDecodeError) as error:
@@ -488,8 +508,3 @@ def available_algos() -> list[str]:
 def configured_envs(algo: str) -> list[str]:
     """Env ids configured in ``zoo_configs/<algo>.yml`` (its base's included)."""
     return sorted(read_zoo_file(zoo_config_file(algo)))
-
-
-def teacher_matrix(config: LemurConfig) -> np.ndarray:
-    """(m, d) initial ground-truth weights of all configured teachers."""
-    return np.asarray([t.weights for t in config.teachers], dtype=np.float32)

@@ -19,6 +19,7 @@ from typing import Any
 import torch as th
 import yaml
 
+import sb3_lemur.baselines  # noqa: F401  (an entry point: the baselines' config sections are registered before parsing)
 from sb3_lemur.algorithms import ALGORITHMS, algorithm_class
 from sb3_lemur.atomic_io import write_atomically
 from sb3_lemur.config import ConfigError, available_algos, load_zoo_config, parse_config

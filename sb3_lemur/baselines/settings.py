@@ -2,15 +2,19 @@
 
 Defaults are the paper's (Appendix F, tables "Hyperparameters for the PbMORL and FPbRL baselines" and the two MORAL
 tables) where it gives them; every other default is our choice and says so. They live here, apart from the algorithms,
-so that :mod:`sb3_lemur.config` can validate every section without importing the algorithms.
+and each registers itself with :func:`sb3_lemur.config.register_section` when this module is imported (the core
+never imports a baseline: whatever loads a config that may hold these sections imports :mod:`sb3_lemur.baselines`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import field
+
+from sb3_lemur.config import register_section
+from sb3_lemur.sections import section
 
 
-@dataclass
+@section("envelope")
 class EnvelopeConfig:
     """Envelope Q-learning (Yang et al., 2019), PbMORL's optimiser on discrete-action envs.
 
@@ -45,7 +49,7 @@ class EnvelopeConfig:
     net_arch: list[int] = field(default_factory=lambda: [256, 256])
 
 
-@dataclass
+@section("ppo")
 class PPOConfig:
     """SB3 PPO, FPbRL's policy optimiser on continuous-action envs (the paper's FPbRL table).
 
@@ -78,7 +82,7 @@ class PPOConfig:
             raise ValueError(f"ppo.gae_lambda must lie in [0, 1], got {self.gae_lambda}")
 
 
-@dataclass
+@section("fpbrl")
 class FPbRLConfig:
     """FPbRL (Siddique et al., 2023): GGF welfare reward model and worst-off-first scalarisation.
 
@@ -103,7 +107,7 @@ class FPbRLConfig:
             self.ggf_weights = weights
 
 
-@dataclass
+@section("moral")
 class MORALConfig:
     """MORAL (Peschl et al., 2021) as the paper runs it: experts, AIRL per teacher, active BT weight posterior, one SAC.
 
@@ -185,5 +189,8 @@ class MORALConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"moral.{name} must be > 0, got {getattr(self, name)}")
 
+
+for _name, _model in (("envelope", EnvelopeConfig), ("ppo", PPOConfig), ("fpbrl", FPbRLConfig), ("moral", MORALConfig)):
+    register_section(_name, _model)
 
 __all__ = ["EnvelopeConfig", "FPbRLConfig", "MORALConfig", "PPOConfig"]

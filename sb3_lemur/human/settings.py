@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from sb3_lemur.sections import section
 
 
-@dataclass
+@section("human")
 class HumanConfig:
     """Settings of the human teachers of a run (see :mod:`sb3_lemur.human`).
 

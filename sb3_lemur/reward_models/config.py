@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, field, fields
 from typing import Any
+
+from sb3_lemur.sections import section
 
 MODEL_KINDS = ("weight_conditioned", "ensemble")
 CONDITIONINGS = ("anchor", "member_weight")
 LABEL_WEIGHTS = ("dirichlet", "anchor")
 
 
-@dataclass
+@section("reward_model")
 class RewardModelConfig:
     """Hyperparameters of one teacher's reward model (defaults: the paper's Appendix E, MO-Cheetah learning rate).
 
