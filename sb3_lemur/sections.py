@@ -83,7 +83,7 @@ def _type_message(key: str, kind: str, value: Any) -> str:
     rule = _range_of(key, kind)
     hint = ""
     if kind == "int" and isinstance(value, str) and _numeric(value):
-        hint = " (YAML reads 1e4 as a string: write 10000 or 1.0e4)"
+        hint = " (YAML reads 1e4 as a string: write 10000 or 1.0e+4)"
     return f"{key} must be {'an integer' if kind == 'int' else 'a number'} {rule}, got {value!r}{hint}"
 
 
