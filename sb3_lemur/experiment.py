@@ -54,6 +54,7 @@ Backends (only the dispatch differs: both plan the runs the same way and carry e
 from __future__ import annotations
 
 import argparse
+import difflib
 import hashlib
 import json
 import os
@@ -265,7 +266,9 @@ def default_name(algo: str, env: str, params: tuple[str, ...], conf_file: str | 
 def _check_keys(values: dict[str, Any], allowed: tuple[str, ...], where: str) -> None:
     for key in values:
         if key not in allowed:
-            raise ExperimentError(f"{where}: unknown key {key!r}: valid keys are {', '.join(allowed)}")
+            close = difflib.get_close_matches(str(key), allowed, n=1)
+            hint = f"did you mean {close[0]!r}?" if close else f"valid keys are {', '.join(allowed)}"
+            raise ExperimentError(f"{where}: unknown key {key!r}: {hint}")
 
 
 def _run_entry(values: Any, seeds: tuple[int, ...], where: str) -> RunEntry:
