@@ -209,7 +209,7 @@ def section(name: str) -> Callable[[type[T]], type[T]]:
                 raise ConfigError(one_line(error, model)) from None
 
         model.__init__ = __init__  # type: ignore[method-assign]
-        return model
+        return model  # type: ignore[return-value]
 
     return declare
 

@@ -80,7 +80,9 @@ def test_the_installed_wheel_trains_from_a_folder_outside_the_repository(wheel: 
     (site / "_outer_dependencies.pth").write_text("".join(f"{path}\n" for path in outer))
     env = {key: value for key, value in os.environ.items() if key not in ("PYTHONPATH", "PYTHONHOME")}
     env["OMP_NUM_THREADS"] = "1"
-    _run([str(python), "-m", "pip", "install", "--no-deps", "--no-index", "-q", str(wheel)], cwd=tmp_path, env=env)
+    # --ignore-installed: pip sees the outer environment's sb3_lemur through the path line and must leave it alone.
+    install = [str(python), "-m", "pip", "install", "--no-deps", "--no-index", "--ignore-installed", "-q", str(wheel)]
+    _run(install, cwd=tmp_path, env=env)
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     probe = (
