@@ -208,7 +208,7 @@ def test_every_shipped_config_builds_its_env_and_algorithm(tmp_path: Path, env_i
 def test_every_zoo_file_validates_for_every_env_and_baselines_inherit_lemur() -> None:
     lemur_envs = configured_envs("lemur")
     for file in sorted((ROOT / "zoo_configs").glob("*.yml")):
-        data = yaml.load(file.read_text(), Loader=yaml.FullLoader)
+        data = yaml.safe_load(file.read_text())
         assert "default" in data or data.get("base_config") == "lemur", file
         for env_id in configured_envs(file.stem):
             config = load_zoo_config(file.stem, env_id)
