@@ -8,8 +8,8 @@
 # Budgets. MO-Hopper (the issue's: "about 50k env steps"): 10k pre-training + 40k MORL env steps, 6 members, turns of
 # 5000 steps, 4 feedback sessions of 300 queries per teacher at MORL steps 0, 10k, 20k, 30k (1200 labels per teacher,
 # as in the issue's report), H = 50, reward-model epochs 100 first / 30 per update (the zoo's).
-# MO-LunarLander: 5k pre-training + 20k MORL steps, 6 members, turns of 2500 steps, 4 sessions of 100 queries at
-# 0, 5k, 10k, 15k (400 labels per teacher).
+# MO-LunarLander: 3k pre-training + 12k MORL steps, 6 members, turns of 1500 steps, 4 sessions of 100 queries at
+# 0, 3k, 6k, 9k (400 labels per teacher).
 # Members on both envs: the zoo's default member (critic and entropy lr 1e-3, MO-SAC's init, batch 256, SB3's auto
 # entropy target; issue 16's measured values), not the paper's MO-Hopper row (critic lr 1e-4, batch 1024), which learns
 # far slower at this budget. LunarLander's discrete members keep the zoo's row except the batch (256).
@@ -29,7 +29,7 @@ runs:
   - name: lunar_lemur
     algo: lemur
     env: mo-lunar-lander-v3
-    params: &lunar ["explorer_steps:5000", "explorer.learning_starts:1000", "n_timesteps:20000",
-                    "population.exchange_every:2500", "queries_per_session:100", "total_queries:400",
-                    "feedback_interval:5000", "member.batch_size:256", "checkpoint_freq:5000"]
+    params: &lunar ["explorer_steps:3000", "explorer.learning_starts:1000", "n_timesteps:12000",
+                    "population.exchange_every:1500", "queries_per_session:100", "total_queries:400",
+                    "feedback_interval:3000", "member.batch_size:256", "checkpoint_freq:3000"]
   - {name: lunar_oracle, algo: oracle, env: mo-lunar-lander-v3, params: *lunar}
