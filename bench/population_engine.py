@@ -2,7 +2,7 @@
 
     python bench/population_engine.py [--env mo-halfcheetah-v5] [--steps 1200] [--repeats 3] [--threads 2]
 
-Six members (LEMUR's MO-HalfCheetah member settings: TwoRateSAC, 2x256 nets, target entropy scale 0.3) learn from
+Six members (the zoo's default member: MemberSAC, 2x256 nets, critic and entropy lr 1e-3, MO-SAC's init) learn from
 learned, cached rewards (two randomly initialised weight-conditioned teacher models: what the throughput depends on,
 not what they learned) over a buffer pre-filled with random transitions. One measurement is one turn of ``--steps``
 env steps (over all members) for a population, ``learn(--steps)`` for the plain SAC; the sides alternate, the median
@@ -51,9 +51,10 @@ def filled_storage(args: argparse.Namespace, env, reward) -> RelabelingReplayBuf
 
 
 def member_kwargs(batch_size: int, device: str) -> dict:
+    # zoo_configs/lemur.yml's default member: MemberSAC, critic and entropy lr 1e-3, MO-SAC's init, SB3's auto target.
     return dict(
-        batch_size=batch_size, learning_starts=0, learning_rate=3e-4, critic_learning_rate=3e-4, target_entropy_scale=0.3,
-        policy_kwargs=dict(net_arch=[256, 256]), device=device,
+        batch_size=batch_size, learning_starts=0, learning_rate=3e-4, critic_learning_rate=1e-3,
+        ent_coef_learning_rate=1e-3, network_init="mo_sac", policy_kwargs=dict(net_arch=[256, 256]), device=device,
     )  # fmt: skip
 
 
