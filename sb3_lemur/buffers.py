@@ -92,7 +92,10 @@ class RelabelingReplayBuffer(ReplayBuffer):
         return self._weight
 
     @weight.setter
-    def weight(self, value: Sequence[float] | np.ndarray) -> None:
+    def weight(self, value: Sequence[float] | np.ndarray | None) -> None:
+        if value is None:  # sampling from the storage itself needs a one-dimensional reward (members use views)
+            self._weight = None
+            return
         expected = None if self.reward_function is None else self.reward_function.reward_dim
         self._weight = check_weight(value, expected, name="weight")
 

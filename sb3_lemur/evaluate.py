@@ -12,8 +12,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sb3_lemur.algorithms import load_run
 from sb3_lemur.config import ConfigError
-from sb3_lemur.lemur import LEMUR
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -25,7 +25,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         print(f"error: --episodes must be a positive number of episodes per member, got {args.episodes}", file=sys.stderr)
         raise SystemExit(2)
     try:
-        lemur = LEMUR.load(args.run_dir, log_formats=["csv"], verbose=0)
+        lemur = load_run(args.run_dir, log_formats=["csv"], verbose=0)
     except (ConfigError, ValueError, FileNotFoundError) as error:
         print(f"error: {error}", file=sys.stderr)
         raise SystemExit(2) from None

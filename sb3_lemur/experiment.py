@@ -72,9 +72,10 @@ from typing import Any
 
 import yaml
 
+from sb3_lemur.algorithms import ALGOS
 from sb3_lemur.config import ConfigError, load_zoo_config
+from sb3_lemur.run_store import ARGS_FILE, CHECKPOINTS, CONFIG_FILE, RESULTS_FILE, next_run_dir
 from sb3_lemur.safe_paths import UnsafeNameError, check_name
-from sb3_lemur.train import ALGOS, ARGS_FILE, RESULTS_FILE, next_run_dir
 
 FILE_KEYS = ("log_dir", "seeds", "threads_per_run", "max_procs", "backend", "ray_address", "runs")
 RUN_KEYS = ("algo", "env", "params", "name", "seeds", "conf_file")
@@ -82,9 +83,6 @@ STDOUT_LOG = "stdout.log"
 STATUSES = ("done", "skipped", "resumed", "failed")
 BACKENDS = ("local", "ray")
 RAY_MISSING = "--backend ray needs Ray: install the ray extra: pip install 'sb3-lemur[ray]'"
-CONFIG_FILE = "config.yml"
-# The checkpoint folders LEMUR.load accepts, newest first.
-CHECKPOINTS = ("checkpoint", "checkpoint.prev", "checkpoint.old")
 
 
 class ExperimentError(ValueError):

@@ -1,52 +1,68 @@
-"""LEMUR (the paper's Algorithm 1): explore, then alternate feedback sessions and MORL/D training on learned rewards."""
+"""LEMUR (the paper's Algorithm 1): explore, then alternate feedback sessions and MORL/D turns on learned rewards.
+
+:class:`LEMUR` is the loop; the parts it is assembled from live one call away, each in its own module:
+
+- the reward source (:mod:`sb3_lemur.reward_source`): per-teacher preference learner, pooled learner or ground truth;
+- the feedback schedule (:class:`~sb3_lemur.preferences.schedule.FeedbackSchedule`): K, teachers joining, their
+  weights changing (M and the budget are the reward source's);
+- the population (:mod:`sb3_lemur.populations`): MORL/D or a single policy, reporting through one front reporter;
+- the run store (:mod:`sb3_lemur.run_store`): checkpoints, resume, ``results.json`` figures and alignment.
+
+Which parts a run uses is its recipe (:mod:`sb3_lemur.recipes`); the baselines' recipes and restoring a run of any
+algorithm are in :mod:`sb3_lemur.algorithms`, above this module.
+"""
 
 from __future__ import annotations
 
-import json
 import os
-import pickle
-import random
-import shutil
 import time
-import warnings
-import zipfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.utils import set_random_seed
 
-from sb3_lemur.atomic_io import CorruptCheckpointError, commit_directory, verify_directory
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.config import ConfigError, LemurConfig, TeacherConfig, parse_config
-from sb3_lemur.csv_logging import drop_rows_after
 from sb3_lemur.env_util import make_mo_env, make_vec_env, reward_space_of
-from sb3_lemur.exploration import make_explorer, pretrain
+from sb3_lemur.exploration import KNNStateEntropyReward, make_explorer, pretrain
 from sb3_lemur.human.settings import HumanConfig
 from sb3_lemur.human.teacher import HumanTeacher
-from sb3_lemur.metrics.alignment import reward_alignment
-from sb3_lemur.morld.batched import BatchedMORLDPopulation, check_batched_engine
-from sb3_lemur.morld.evaluation import learned_rewards
-from sb3_lemur.morld.members import check_sac_action_space
-from sb3_lemur.morld.population import MORLDPopulation, PopulationProgress
-from sb3_lemur.preferences.query_sampling import make_query_sampler
+from sb3_lemur.morld.batched import check_batched_engine
+from sb3_lemur.morld.population import PopulationProgress
+from sb3_lemur.populations import Population, member_kwargs
+from sb3_lemur.preferences.schedule import FeedbackSchedule
 from sb3_lemur.preferences.segments import valid_segment_starts
 from sb3_lemur.preferences.teachers import ScriptedTeacher, Teacher, TeacherPanel, WeightSchedule
+from sb3_lemur.recipes import CORE_RECIPES, Recipe
 from sb3_lemur.reward_learner import PreferenceRewardLearner
-from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
-from sb3_lemur.reward_models.training import FitResult
+from sb3_lemur.reward_source import RewardSource, fit_summary
+from sb3_lemur.run_store import (
+    ALIGNMENT_KEYS,
+    BUFFER_FILE,
+    CHECKPOINT,
+    CHECKPOINTS,
+    STATE_FILE,
+    RunStore,
+    drop_lost_progress,
+    evaluation_protocol,
+    front_alignment,
+    load_rng,
+    save_rng,
+    without_nan,
+)
 from sb3_lemur.safe_paths import UnsafeNameError, check_name
 
-CHECKPOINT = "checkpoint"
-# The folders a run may resume from, newest first (``checkpoint.old``: the previous folder's name in older versions).
-CHECKPOINTS = (CHECKPOINT, f"{CHECKPOINT}.prev", f"{CHECKPOINT}.old")
-# LEMUR's pipeline and the baselines that differ from it only in how the teachers' signals are aggregated.
-VARIANTS = ("lemur", "oracle", "utilitarian", "naive")
-STATE_FILE = "lemur.json"
-ALIGNMENT_KEYS = ("spearman", "pearson", "voc_traj", "kendall_tau", "tac")
+# The names of LEMUR's own recipes (its pipeline and the baselines that differ only in how signals are aggregated).
+VARIANTS = tuple(CORE_RECIPES)
+__all__ = [
+    "ALIGNMENT_KEYS", "CHECKPOINT", "CHECKPOINTS", "LEMUR", "STATE_FILE", "VARIANTS", "build_teacher",
+    "check_episode_length", "drop_lost_progress", "evaluation_protocol", "fit_summary",
+]  # fmt: skip
 
 
 def build_teacher(config: TeacherConfig, seed: int, human: HumanConfig | None = None) -> Teacher:
@@ -67,41 +83,6 @@ def build_teacher(config: TeacherConfig, seed: int, human: HumanConfig | None = 
     return teacher
 
 
-def evaluation_protocol(config: LemurConfig) -> dict[str, Any]:
-    """How ``results.json``'s returns were measured: episodes per member, and which figures are discounted.
-
-    :param config: the run's configuration
-    """
-    return {
-        "eval_episodes": config.eval_episodes,
-        "returns_discounted": {"front": False, "hypervolume": False, "front_discounted": True,
-                               "hypervolume_discounted": True},
-        "gamma": config.member.gamma,
-    }  # fmt: skip
-
-
-def fit_summary(fit: FitResult) -> dict[str, Any]:
-    """What a run keeps of one reward-model fit (logged, checkpointed): training and validation loss and accuracy.
-
-    :param fit: the fit's result
-    """
-    return {
-        "loss": fit.loss, "accuracy": fit.accuracy, "queries": fit.n_queries, "validation_loss": fit.validation_loss,
-        "validation_accuracy": fit.validation_accuracy, "validation_queries": fit.n_validation,
-        "best_epoch": fit.best_epoch, "epochs": fit.epochs,
-    }  # fmt: skip
-
-
-def _without_nan(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _without_nan(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_without_nan(v) for v in value]
-    if isinstance(value, float | np.floating):
-        return None if not np.isfinite(value) else float(value)
-    return value
-
-
 def check_episode_length(env: Any, segment_length: int, env_id: str) -> None:
     """Refuse a ``segment_length`` longer than every episode of the env (known from its spec's ``max_episode_steps``).
 
@@ -117,26 +98,6 @@ def check_episode_length(env: Any, segment_length: int, env_id: str) -> None:
             f"segment_length {segment_length} is longer than {env_id}'s episodes ({limit} steps, max_episode_steps): "
             f"no segment could be cut; set segment_length:{limit} or less"
         )
-
-
-def drop_lost_progress(run_dir: Path, checkpoint: Path, state: dict[str, Any]) -> None:
-    """Remove the ``progress.csv`` rows logged after the checkpoint a run resumes from (work lost, done again), so env
-    steps never go backwards and a plot of the resumed run matches an uninterrupted one; the members' own logs too.
-
-    :param run_dir: the run directory
-    :param checkpoint: the checkpoint folder resumed from
-    :param state: its state file's contents
-    """
-    drop_rows_after(
-        run_dir / "progress.csv", "population/env_steps", state["num_timesteps"] if state["has_population"] else -1
-    )
-    population_file = checkpoint / "population" / "population.json"
-    # Populations of one learner (Envelope, PPO) keep no per-member counters: their members log nothing of their own.
-    member_steps = json.loads(population_file.read_text()).get("member_timesteps", []) if population_file.exists() else []
-    for member_log in run_dir.glob("member_*/progress.csv"):
-        index = int(member_log.parent.name.rsplit("_", 1)[1])
-        done = member_steps[index] if index < len(member_steps) else -1
-        drop_rows_after(member_log, "time/total_timesteps", done)
 
 
 class LEMUR:
@@ -155,18 +116,18 @@ class LEMUR:
     :param run_dir: where everything is written
     :param seed: run seed (env, torch, numpy, teachers, queries)
     :param oracle: train on ground-truth teacher utilities instead of learned ones (same as ``algo="oracle"``)
-    :param algo: ``"lemur"``; ``"oracle"``; ``"utilitarian"`` (the m learned rewards, one SAC on their arithmetic mean:
-        a population of 1 at the simplex centre, no PSA or transfer); ``"naive"`` (one reward model on the union of all
-        teachers' labels, one SAC)
     :param teachers: override the scripted teachers with any :class:`Teacher` implementations (e.g. a human), in the
         order of ``config.teachers``; their ``start_step`` still comes from the config
     :param log_formats: SB3 logger formats
     :param verbose: 0 or 1
+    :param algo: a recipe of LEMUR's pipeline (:data:`~sb3_lemur.recipes.CORE_RECIPES`): ``"lemur"``; ``"oracle"``;
+        ``"utilitarian"`` (the m learned rewards, one SAC on their arithmetic mean: a population of 1 at the simplex
+        centre, no PSA or transfer); ``"naive"`` (one reward model on the union of all teachers' labels, one SAC)
+    :param recipe: the parts to assemble instead of ``algo``'s (a baseline's recipe, see :mod:`sb3_lemur.algorithms`)
     """
 
-    ALGOS: tuple[str, ...] = VARIANTS
-    # Whether this method's reward models handle segments padded after a termination (FPbRL, MORAL and PbMORL do not).
-    pads_terminations: bool = True
+    #: the recipes this class runs, by ``--algo`` name (a subclass with its own outer loop brings its own)
+    RECIPES: dict[str, Recipe] = CORE_RECIPES
 
     def __init__(
         self,
@@ -179,25 +140,74 @@ class LEMUR:
         log_formats: list[str] | None = None,
         verbose: int = 1,
         algo: str = "lemur",
+        recipe: Recipe | None = None,
     ):
-        if algo not in type(self).ALGOS:
-            raise ConfigError(f"unknown algo {algo!r} for {type(self).__name__}: use one of {', '.join(type(self).ALGOS)}")
-        self.algo = "oracle" if oracle else algo
-        oracle = self.algo == "oracle"
+        algo = "oracle" if oracle else algo
+        if recipe is None:
+            recipes = type(self).RECIPES
+            if algo not in recipes:
+                raise ConfigError(f"unknown algo {algo!r} for {type(self).__name__}: use one of {', '.join(recipes)}")
+            recipe = recipes[algo]
+        self.recipe = recipe
+        self.algo = recipe.name
         self.env_id = env_id
         self.config = config
         self.run_dir = Path(run_dir)
+        self.store = RunStore(self.run_dir)
         self.seed = seed
-        self.oracle = oracle
+        self.oracle = self.algo == "oracle"  # recorded in the state file (read by older versions)
         self.verbose = verbose
         self.log_formats = log_formats or (["stdout", "csv", "tensorboard"] if verbose else ["csv"])
         set_random_seed(seed)
         self.env = make_vec_env(env_id, config.n_envs, seed=seed, env_kwargs=config.env_kwargs)
         self.eval_env = make_mo_env(env_id, **config.env_kwargs)
-        check_sac_action_space(self.env)
+        self._check_teachers(teachers)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        native_dim = reward_space_of(self.eval_env).shape[0]
+        all_teachers: list[Teacher] = teachers or [
+            build_teacher(t, seed + 101 * i, config.human) for i, t in enumerate(config.teachers)
+        ]
+        for teacher in all_teachers:
+            if isinstance(teacher, HumanTeacher):
+                teacher.budget = config.total_queries
+                if teacher.anchor is None:
+                    teacher.anchor = np.full(native_dim, 1.0 / native_dim, dtype=np.float32)
+        self.schedule = FeedbackSchedule(
+            all_teachers, {t.name: t.start_step for t in config.teachers}, self._feedback_interval()
+        )
+        self.labelling: Any = None  # the labelling server, once started
+        self.explorer_timesteps = 0
+        self.last_checkpoint_step = 0
+        self.wall_time_s = 0.0
+        self.last_alignment: dict[str, Any] | None = None
+        self.explorer, self.buffer = make_explorer(
+            self.env,
+            buffer_size=config.buffer_size,
+            seed=seed,
+            entropy_kwargs=self._entropy_kwargs(),
+            batch_size=config.explorer.batch_size,
+            learning_rate=config.explorer.learning_rate,
+            learning_starts=config.explorer.learning_starts,
+            policy_kwargs=dict(net_arch=config.explorer.net_arch),
+            # Pre-training always relabels its k-NN reward; ``population.relabel`` applies to the MORL stage only.
+            replay_buffer_kwargs=dict(relabel=True, scalarization=config.population.scalarization),
+            device=config.device,
+            verbose=0,
+        )  # fmt: skip
+        self.source: RewardSource = self._make_reward_source(TeacherPanel([self.teacher(n) for n in self.active]))
+        self.population: Any = None  # a Population once pre-training is over
+        if config.population.engine == "batched":
+            try:
+                check_batched_engine(self.env.action_space, self._member_kwargs())
+            except ValueError as error:
+                raise ConfigError(f"{env_id}: {error}") from None
+
+    def _check_teachers(self, teachers: list[Teacher] | None) -> None:
+        """Refuse, before any work, teachers the env or the recipe cannot have (one-line messages naming the fix)."""
+        config, env_id = self.config, self.env_id
         native_dim = reward_space_of(self.eval_env).shape[0]
         humans = [tc.name for tc in config.teachers if tc.kind == "human"]
-        if humans and (self.algo != "lemur" or type(self) is not LEMUR):
+        if humans and not (self.recipe.accepts_humans and type(self) is LEMUR):
             raise ConfigError(
                 f"human teachers ({', '.join(humans)}) need --algo lemur: {self.algo} reads every teacher's ground truth "
                 "or pools their labels"
@@ -215,73 +225,153 @@ class LEMUR:
                 check_name(teacher.name, f"teachers[{i}].name")
             except UnsafeNameError as error:
                 raise ConfigError(str(error)) from None
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.all_teachers: list[Teacher] = teachers or [
-            build_teacher(t, seed + 101 * i, config.human) for i, t in enumerate(config.teachers)
-        ]
-        for teacher in self.all_teachers:
-            if isinstance(teacher, HumanTeacher):
-                teacher.budget = config.total_queries
-                if teacher.anchor is None:
-                    teacher.anchor = np.full(native_dim, 1.0 / native_dim, dtype=np.float32)
-        self.labelling: Any = None  # the labelling server, once started
-        self.start_steps = {t.name: t.start_step for t in config.teachers}
-        self.active = [t.name for t in config.teachers if t.start_step == 0]
-        self.explorer_timesteps = 0
-        self.last_feedback_step: int | None = None
-        self.sessions = 0
-        self.last_checkpoint_step = 0
-        self.wall_time_s = 0.0
-        self.last_fit: dict[str, Any] = {}
-        self.last_alignment: dict[str, Any] | None = None
 
-        self.explorer, self.buffer = make_explorer(
-            self.env,
-            buffer_size=config.buffer_size,
-            seed=seed,
-            entropy_kwargs=self._entropy_kwargs(),
-            batch_size=config.explorer.batch_size,
-            learning_rate=config.explorer.learning_rate,
-            learning_starts=config.explorer.learning_starts,
-            policy_kwargs=dict(net_arch=config.explorer.net_arch),
-            # Pre-training always relabels its k-NN reward; ``population.relabel`` applies to the MORL stage only.
-            replay_buffer_kwargs=dict(relabel=True, scalarization=config.population.scalarization),
-            device=config.device,
-            verbose=0,
-        )  # fmt: skip
-        panel = TeacherPanel([self.teacher(name) for name in self.active])
-        self.learner: PreferenceRewardLearner | None
-        self.reward: Any
-        self.learner, self.reward = self._make_reward_source(panel)
-        self.population: MORLDPopulation | None = None
-        if config.population.engine == "batched":
-            try:
-                check_batched_engine(self.env.action_space, self._member_kwargs())
-            except ValueError as error:
-                raise ConfigError(f"{env_id}: {error}") from None
+    # ------------------------------------------------------------------ Algorithm 1
+    def learn(
+        self, total_timesteps: int | None = None, callback: BaseCallback | None = None, progress_bar: bool = False
+    ) -> LEMUR:
+        """Run (or continue) LEMUR until the MORL stage has ``total_timesteps`` env steps (default: the config's).
 
-    # ------------------------------------------------------------------ hooks of the baselines built on this pipeline
-    def _make_reward_source(self, panel: TeacherPanel) -> tuple[PreferenceRewardLearner | None, Any]:
-        """The reward learner (None for the Oracle) and the vector reward the policies optimise.
+        Algorithm 1: k-NN pre-training for ``explorer_steps`` -> first feedback session (M queries per teacher, first
+        fit) -> MORL/D turns, with a feedback session every ``feedback_interval`` steps while the query budget lasts,
+        and a checkpoint every ``checkpoint_freq`` steps.
+
+        :param total_timesteps: MORL-stage env steps in total (not added: a resumed run stops at the same budget)
+        :param callback: SB3 callback passed to the explorer's and every member's ``learn``
+        :param progress_bar: progress bars (explorer, then the MORL stage)
+        """
+        start = time.perf_counter()
+        target = self.config.n_timesteps if total_timesteps is None else int(total_timesteps)
+        self.start_labelling()
+        try:
+            self.explore(callback, progress_bar)  # unsupervised pre-training, in checkpointed chunks
+            if self.population is None:
+                self.start_morl()  # the population takes over the explorer's buffer
+            if self.learner is not None and self.last_feedback_step is None and self._segments_available():
+                self._feedback(list(self.active), self.num_timesteps)  # the first session
+                self.save()
+            with self._turn_callbacks(target, callback, progress_bar) as callbacks:
+                while self.num_timesteps < target:
+                    self._due_events()  # teachers joining or changing; feedback when the schedule says so
+                    steps = min(self.population.exchange_every, target - self.num_timesteps)
+                    if not self.population.train_turn(steps, CallbackList(list(callbacks))):  # one MORL/D turn
+                        break
+                    self._after_turn()
+                    if self._checkpoint_due():
+                        self.save()
+            self.save()
+        finally:
+            self.wall_time_s += time.perf_counter() - start
+        return self
+
+    def explore(self, callback: BaseCallback | None = None, progress_bar: bool = False) -> None:
+        """Pre-train the explorer on the k-NN state-entropy reward until ``explorer_steps``, checkpointing each chunk.
+
+        :param callback: SB3 callback for the explorer's ``learn``
+        :param progress_bar: show SB3's progress bar
+        """
+        config = self.config
+        while self.explorer_timesteps < config.explorer_steps:
+            chunk = config.explorer_steps - self.explorer_timesteps
+            if config.checkpoint_freq > 0:
+                chunk = min(chunk, config.checkpoint_freq)
+            pretrain(self.explorer, chunk, callback=callback, progress_bar=progress_bar)
+            self.explorer_timesteps = int(self.explorer.num_timesteps)
+            self.save()
+
+    def start_morl(self) -> None:
+        """End pre-training: run the recipe's pre-MORL work, then build the population on the explorer's buffer."""
+        self._pre_morl_stage()
+        self.explorer = None  # its buffer lives on in the population
+        if self.buffer.relabel != self.config.population.relabel:
+            # relabel: false (the ablation) freezes the MORL stage's learned rewards at insertion; the pre-training
+            # transitions get theirs frozen at first use (their k-NN values are dropped).
+            self.buffer.relabel = self.config.population.relabel
+            self.buffer.cache_versions.fill(-1)
+        self.population = self._make_population()
+
+    def _due_events(self) -> None:
+        """Between two MORL turns: teachers join, ground-truth weights follow their schedules, people's models are
+        refitted, and a feedback session takes place when the schedule says so and budget is left."""
+        step = self.num_timesteps
+        for name in self.schedule.joining(step):
+            self.add_teacher(name)
+        truth = self.ground_truth_weights(step)
+        if truth is not None:
+            self.population.teacher_weights = truth
+            self.source.follow_teachers(truth)
+        for teacher in self.human_teachers():
+            teacher.current_step = step
+        if self.source.refit_asynchronous(step, self.active) and self.config.relabel_all:
+            self.buffer.relabel_all()
+        if self.learner is not None and self._budget_left() and self.schedule.session_due(step):
+            # Without pre-training the first session waits until the buffer holds one segment per query.
+            if self.last_feedback_step is not None or self._segments_available():
+                self._feedback(list(self.active), step)
+
+    def _feedback(self, names: list[str], step: int) -> None:
+        """One feedback session at ``step`` (the reward source asks and refits), then what depends on the rewards.
+
+        :param names: the teachers asked
+        :param step: the MORL step
+        """
+        fits = self.source.feedback(names, step, self.query_store())
+        if fits:
+            self._rewards_updated()
+        self.schedule.record_session(step)
+
+    def _rewards_updated(self) -> None:
+        if self.population is not None:
+            self.population.rewards_updated(self.config.relabel_all)
+        elif self.config.relabel_all:
+            self.buffer.relabel_all()
+
+    def _checkpoint_due(self) -> bool:
+        freq = self.config.checkpoint_freq
+        return freq > 0 and self.num_timesteps - self.last_checkpoint_step >= freq
+
+    @contextmanager
+    def _turn_callbacks(self, target: int, callback: BaseCallback | None, progress_bar: bool) -> Iterator[list[BaseCallback]]:
+        """The callbacks of every MORL turn: the caller's, and a progress bar over the MORL stage when asked for."""
+        callbacks = [] if callback is None else [callback]
+        bar = None
+        if progress_bar and self.num_timesteps < target:
+            from tqdm.rich import tqdm
+
+            bar = tqdm(total=target, initial=self.num_timesteps, desc="LEMUR MORL/D")
+            callbacks.append(PopulationProgress(bar))
+        try:
+            yield callbacks
+        finally:
+            if bar is not None:
+                bar.close()
+
+    # ------------------------------------------------------------------ the recipe's parts and their extension points
+    def _make_reward_source(self, panel: TeacherPanel) -> RewardSource:
+        """The recipe's reward source.
 
         :param panel: the teachers active at step 0
         """
-        if self.oracle:
-            return None, GroundTruthTeacherReward(self.ground_truth_weights(0))
-        config = self.config
-        learner_class: type[PreferenceRewardLearner] = PreferenceRewardLearner
-        extra: dict[str, Any] = {}
-        if self.algo == "naive":
-            from sb3_lemur.baselines.naive import PooledRewardLearner
+        return self.recipe.reward_source(self, panel)
 
-            learner_class = PooledRewardLearner
-            extra["pooled_anchor"] = np.mean([t.weights for t in config.teachers], axis=0)
-        learner = learner_class(
-            panel, self.env.observation_space, self.env.action_space, self.run_dir / "preferences", config.reward_model,
-            config.segment_length, make_query_sampler(config.query_sampler, pad_terminations=self._pad_terminations()),
-            seed=self.seed, **extra,
-        )  # fmt: skip
-        return learner, learner.vector_reward
+    def _make_population(self) -> Population:
+        """The recipe's population, wired to this run's logs and buffer."""
+        population = self.recipe.population(self)
+        population.on_log = self._log_extras
+        self.buffer = population.storage  # the batched engine regroups it into one column per member
+        self.buffer.weight = None  # the explorer's 1-dim weight; members sample through their own views
+        return population
+
+    def _member_kwargs(self) -> dict[str, Any]:
+        """SB3 keyword arguments of every SAC member, from the config's ``member`` section."""
+        return member_kwargs(self.config, self.env.action_space)
+
+    def _feedback_interval(self) -> int:
+        """K: MORL steps between feedback sessions."""
+        return self.config.feedback_interval
+
+    def _budget_left(self) -> bool:
+        return self.source.budget_left(self.num_timesteps)
 
     def _pre_morl_stage(self) -> None:
         """Work between pre-training and the MORL stage (MORAL's experts and AIRL); resumable: called again after a
@@ -290,53 +380,126 @@ class LEMUR:
     def _after_turn(self) -> None:
         """Called after every MORL turn (e.g. FPbRL refreshes its GGF weights)."""
 
-    def _feedback_interval(self) -> int:
-        """MORL steps between feedback sessions."""
-        return self.config.feedback_interval
-
     def _extra_state(self) -> dict[str, Any]:
-        """JSON-able counters of a subclass, saved in the checkpoint's state file."""
+        """JSON-able counters of an algorithm with its own outer loop, saved in the checkpoint's state file."""
         return {}
 
     def _save_extra(self, directory: Path) -> None:
-        """Write a subclass's files into the checkpoint folder being built.
+        """Write an algorithm's own files into the checkpoint folder being built.
 
         :param directory: the new checkpoint folder
         """
 
     def _restore_extra(self, state: dict[str, Any], checkpoint: Path) -> None:
-        """Restore what :meth:`_extra_state` and :meth:`_save_extra` wrote (called by :meth:`load`, before the
-        population is rebuilt).
+        """Restore what :meth:`_extra_state` and :meth:`_save_extra` wrote (before the population is rebuilt).
 
-        :param state: the saved state file's contents
+        :param state: the saved state file's ``extra`` entry
         :param checkpoint: the checkpoint folder
         """
 
     def _extra_results(self) -> dict[str, Any]:
-        """A subclass's additional ``results.json`` entries."""
+        """An algorithm's additional ``results.json`` entries."""
         return {}
 
     def _entropy_kwargs(self) -> dict[str, Any]:
         explorer = self.config.explorer
         return dict(k=explorer.k, log_distance=explorer.log_distance, max_reference=explorer.max_reference)
 
+    # ------------------------------------------------------------------ the parts' state, as attributes
+    @property
+    def learner(self) -> PreferenceRewardLearner | None:
+        """The preference learner of the reward source (None for the Oracle)."""
+        return self.source.learner
+
+    @property
+    def reward(self) -> Any:
+        """The vector reward the population optimises."""
+        return self.source.reward
+
+    @reward.setter
+    def reward(self, value: Any) -> None:
+        self.source.reward = value
+
+    @property
+    def last_fit(self) -> dict[str, dict[str, Any]]:
+        """Summaries of the latest reward-model fits, per model."""
+        return self.source.last_fit
+
+    @property
+    def active(self) -> list[str]:
+        """The active teachers, in reward-component order."""
+        return self.schedule.active
+
+    @property
+    def all_teachers(self) -> list[Teacher]:
+        """Every configured teacher (active or not)."""
+        return self.schedule.teachers
+
+    @property
+    def start_steps(self) -> dict[str, int]:
+        """Teacher name -> the MORL step at which it joins."""
+        return self.schedule.start_steps
+
+    @property
+    def last_feedback_step(self) -> int | None:
+        """The MORL step of the last feedback session (None before the first)."""
+        return self.schedule.last_feedback_step
+
+    @last_feedback_step.setter
+    def last_feedback_step(self, value: int | None) -> None:
+        self.schedule.last_feedback_step = value
+
+    @property
+    def sessions(self) -> int:
+        """Feedback sessions so far."""
+        return self.schedule.sessions
+
+    @sessions.setter
+    def sessions(self, value: int) -> None:
+        self.schedule.sessions = value
+
+    @property
+    def num_timesteps(self) -> int:
+        """Environment steps of the MORL stage so far."""
+        return 0 if self.population is None else self.population.num_timesteps
+
+    def queries_used(self) -> dict[str, int]:
+        """Labels stored per active teacher."""
+        return self.source.queries_used()
+
+    def pad_terminations(self) -> bool:
+        """Whether query segments may end in termination (padded with the absorbing state)."""
+        return self.config.pad_terminations and self.recipe.pads_terminations
+
+    def query_store(self) -> Any:
+        """Where queries are cut from: the shared buffer, or what the members collected when they do not share one."""
+        population = self.population
+        if population is not None and getattr(population, "shared_buffer", True) is False:
+            return population.collected_store()
+        return self.buffer
+
+    def _segments_available(self) -> bool:
+        return len(valid_segment_starts(self.query_store(), self.config.segment_length, self.pad_terminations())[0]) > 0
+
+    def active_ref_point(self) -> np.ndarray | None:
+        """The configured reference point restricted to the active teachers, in their order."""
+        if self.config.ref_point is None:
+            return None
+        names = [t.name for t in self.config.teachers]
+        return np.asarray([self.config.ref_point[names.index(n)] for n in self.active], dtype=np.float64)
+
+    def objective_names(self) -> list[str]:
+        """Names of the reward's components (log keys)."""
+        return self.source.objective_names(list(self.active))
+
     # ------------------------------------------------------------------ teachers
     def teacher(self, name: str) -> Teacher:
         """A configured teacher by name."""
-        for teacher in self.all_teachers:
-            if teacher.name == name:
-                return teacher
-        raise KeyError(name)
+        return self.schedule.teacher(name)
 
     def ground_truth_weights(self, step: int) -> np.ndarray | None:
         """(m, d) current ground-truth weights of the active scripted teachers (reporting and the Oracle), or None."""
-        rows = []
-        for name in self.active:
-            teacher = self.teacher(name)
-            if not hasattr(teacher, "weights_at"):
-                return None
-            rows.append(teacher.weights_at(step))  # type: ignore[attr-defined]
-        return np.asarray(rows, dtype=np.float32)
+        return self.schedule.ground_truth_weights(step)
 
     def add_teacher(self, teacher: Teacher | str) -> None:
         """Bring a teacher in now (mid-run included): a fresh reward model, one more reward component, re-spread member
@@ -352,29 +515,15 @@ class LEMUR:
             raise ValueError(f"teacher {teacher.name!r} is already active")
         self.active.append(teacher.name)
         step = self.num_timesteps
-        if self.oracle:
-            self.reward.set_teacher_weights(self.ground_truth_weights(step))
-        else:
-            assert self.learner is not None
-            self.learner.add_teacher(teacher)
-            if self.query_store().size() >= self.config.segment_length:
-                self._feedback([teacher.name], step)
+        self.source.add_teacher(teacher, self.ground_truth_weights(step))
+        if self.learner is not None and self.query_store().size() >= self.config.segment_length:
+            self._feedback([teacher.name], step)
         if self.population is not None:
             self.population.teacher_names = list(self.active)
-            self.population.objective_names = self._objective_names()
-            self.population.ref_point = self._active_ref_point()
+            self.population.objective_names = self.objective_names()
+            self.population.ref_point = self.active_ref_point()
             self.population.teacher_weights = self.ground_truth_weights(step)
             self.population.set_reward_function(self.reward)
-
-    # ------------------------------------------------------------------ stages
-    @property
-    def num_timesteps(self) -> int:
-        """Environment steps of the MORL stage so far."""
-        return 0 if self.population is None else self.population.num_timesteps
-
-    def queries_used(self) -> dict[str, int]:
-        """Labels stored per active teacher."""
-        return {} if self.learner is None else self.learner.queries_used()
 
     # ------------------------------------------------------------------ human teachers
     def human_teachers(self) -> list[HumanTeacher]:
@@ -415,240 +564,10 @@ class LEMUR:
             self.labelling.stop()
             self.labelling = None
 
-    def _refit_human_teachers(self) -> None:
-        """Between MORL turns: refit every human teacher's model that got ``human.refit_labels`` new labels."""
-        if self.learner is None:
-            return
-        for teacher in self.human_teachers():
-            teacher.current_step = self.num_timesteps
-        due = [
-            n for n in self.learner.asynchronous_teachers()
-            if n in self.active and self.learner.new_labels(n) >= self.config.human.refit_labels
-        ]  # fmt: skip
-        if due:
-            fits = self.learner.update(teachers=due)
-            self.last_fit.update(
-                {n: {"loss": f.loss, "accuracy": f.accuracy, "queries": f.n_queries} for n, f in fits.items()}
-            )
-            if fits and self.config.relabel_all:
-                self.buffer.relabel_all()
-
-    def _feedback(self, names: list[str], step: int) -> None:
-        """One feedback session at ``step``: up to M queries per teacher, then a fit on the labels given so far.
-
-        Labels on disk from a previous process at this same step (a session a crash interrupted, or a run restarted
-        from the beginning) are reused: only the missing queries are asked (see ``PreferenceRewardLearner.collect``).
-        The budget counts the labels of earlier steps, and the fit uses labels up to ``step``, so a replayed run asks and
-        fits exactly as the uninterrupted one did.
-        """
-        assert self.learner is not None
-        budget = self.config.total_queries
-        waiting = set(self.learner.asynchronous_teachers())
-        # Sessions of scripted teachers count the labels of earlier steps (a replayed run may hold later ones on disk);
-        # a human teacher's answers arrive at any time, so all of them count, and so do its queries still waiting.
-        before, every = self.learner.queries_used(up_to_step=step - 1), self.learner.queries_used()
-        used = {n: every[n] + self.learner.outstanding(n) if n in waiting else before[n] for n in names}
-        due = {n: min(self.config.queries_per_session, budget - used[n]) for n in names}
-        due = {n: q for n, q in due.items() if q > 0}
-        store = self.query_store()
-        for name, n_queries in due.items():
-            self.learner.collect(store, n_queries, step, teachers=[name])
-        refit = self.config.human.refit_labels
-        fits = self.learner.update(
-            teachers=[
-                n for n in names
-                if len(self.learner.datasets[n]) > 0 and (n not in waiting or self.learner.new_labels(n) >= refit)
-            ],
-            up_to_step=step,
-        )  # fmt: skip
-        self.last_fit.update({n: fit_summary(f) for n, f in fits.items()})
-        if fits and isinstance(self.population, MORLDPopulation) and self.population.weight_adaptation == "psa":
-            self.population.refresh_archive()  # PSA compares members with archived policies under the updated rewards
-        if fits and self.config.relabel_all:
-            if isinstance(self.population, MORLDPopulation):
-                self.population.relabel_all()  # every member's storage without a shared buffer
-            else:
-                self.buffer.relabel_all()
-        self.sessions += 1
-        self.last_feedback_step = step
-
-    def _pad_terminations(self) -> bool:
-        """Whether query segments may end in termination (padded with the absorbing state)."""
-        return self.config.pad_terminations and self.pads_terminations
-
-    def query_store(self) -> Any:
-        """Where queries are cut from: the shared buffer, or what the members collected when they do not share one."""
-        population = self.population
-        if isinstance(population, MORLDPopulation) and getattr(population, "shared_buffer", True) is False:
-            return population.collected_store()
-        return self.buffer
-
-    def _segments_available(self) -> bool:
-        return len(valid_segment_starts(self.query_store(), self.config.segment_length, self._pad_terminations())[0]) > 0
-
-    def _budget_left(self) -> bool:
-        learner = self.learner
-        if learner is None:
-            return False
-        used = learner.queries_used(up_to_step=self.num_timesteps)
-        return any(v + learner.outstanding(n) < self.config.total_queries for n, v in used.items())
-
-    def _active_ref_point(self) -> np.ndarray | None:
-        """The configured reference point restricted to the active teachers, in their order."""
-        if self.config.ref_point is None:
-            return None
-        names = [t.name for t in self.config.teachers]
-        return np.asarray([self.config.ref_point[names.index(n)] for n in self.active], dtype=np.float64)
-
-    def _objective_names(self) -> list[str]:
-        return ["pooled"] if self.algo == "naive" else list(self.active)
-
-    def _single_policy(self) -> bool:
-        """True where one SAC optimises an aggregated reward (a population of 1 at the simplex centre, no PSA, no
-        transfer): the Utilitarian and Naive baselines here, MORAL in its subclass."""
-        return self.algo in ("utilitarian", "naive")
-
-    def _member_kwargs(self) -> dict[str, Any]:
-        """SB3 keyword arguments of every SAC member, from the config's ``member`` section."""
-        config, member = self.config, self.config.member
-        member_kwargs: dict[str, Any] = dict(
-            learning_rate=member.learning_rate, batch_size=member.batch_size, tau=member.tau,
-            learning_starts=member.learning_starts,
-            train_freq=member.train_freq, gradient_steps=member.gradient_steps, policy_kwargs=dict(net_arch=member.net_arch),
-            device=config.device,
-        )  # fmt: skip
-        if not hasattr(self.env.action_space, "n"):  # MO-SAC's options apply to continuous-action members
-            if member.critic_learning_rate is not None:
-                member_kwargs["critic_learning_rate"] = member.critic_learning_rate
-            member_kwargs.update(
-                ent_coef_learning_rate=member.ent_coef_learning_rate, actor_update_freq=member.actor_update_freq,
-                vector_critic=member.vector_critic, network_init=member.network_init,
-            )  # fmt: skip
-        if member.target_entropy_scale is not None:
-            member_kwargs["target_entropy_scale"] = member.target_entropy_scale
-            member_kwargs["target_entropy_convention"] = member.target_entropy_convention
-        return member_kwargs
-
-    def _make_population(self) -> MORLDPopulation:
-        config, pop = self.config, self.config.population
-        single = self._single_policy()
-        member = config.member
-        member_kwargs = self._member_kwargs()
-        ref = (
-            None
-            if config.ref_point is None
-            else [config.ref_point[[t.name for t in config.teachers].index(n)] for n in self.active]
-        )
-        population_class, env = MORLDPopulation, self.env
-        if pop.engine == "batched":
-            # One env per member, seeded from the run seed (member i's env: seed + 1000 + i).
-            population_class = BatchedMORLDPopulation
-            env = make_vec_env(self.env_id, 1 if single else pop.pop_size, seed=self.seed + 1000, env_kwargs=config.env_kwargs)
-        population = population_class(
-            env, self.reward, self.eval_env, pop_size=1 if single else pop.pop_size, storage=self.buffer,
-            exchange_every=pop.exchange_every, update_passes=pop.update_passes, neighborhood_size=pop.neighborhood_size,
-            weight_adaptation=None if single else pop.weight_adaptation, delta=pop.delta,
-            transfer=pop.transfer and not single, transfer_rule=pop.transfer_rule, shared_buffer=pop.shared_buffer,
-            weight_init="mean" if single else "spread", objective_names=self._objective_names(),
-            relabel=pop.relabel, scalarization=pop.scalarization, eval_episodes=config.eval_episodes, gamma=member.gamma,
-            teacher_weights=self.ground_truth_weights(0), teacher_names=list(self.active), ref_point=ref,
-            member_kwargs=member_kwargs, seed=self.seed, log_dir=self.run_dir, log_formats=self.log_formats,
-            verbose=self.verbose,
-        )  # fmt: skip
-        population.on_log = self._log_extras
-        if population.shared_buffer:
-            self.buffer = population.storage  # the batched engine regroups it into one column per member
-        self.buffer._weight = None  # the explorer's 1-dim weight; members sample through their own views
-        return population
-
-    def learn(
-        self, total_timesteps: int | None = None, callback: BaseCallback | None = None, progress_bar: bool = False
-    ) -> LEMUR:
-        """Run (or continue) LEMUR until the MORL stage has ``total_timesteps`` env steps (default: the config's).
-
-        Stages: k-NN pre-training for ``explorer_steps`` -> first feedback session (M queries per teacher, first fit)
-        -> MORL/D turns, with a feedback session every ``feedback_interval`` steps while the query budget lasts.
-
-        :param total_timesteps: MORL-stage env steps in total (not added: a resumed run stops at the same budget)
-        :param callback: SB3 callback passed to the explorer's and every member's ``learn``
-        :param progress_bar: progress bars (explorer, then the MORL stage)
-        """
-        start = time.perf_counter()
-        config = self.config
-        target = config.n_timesteps if total_timesteps is None else int(total_timesteps)
-        self.start_labelling()
-        try:
-            # Stage 0: unsupervised pre-training, in checkpointed chunks.
-            while self.explorer_timesteps < config.explorer_steps:
-                chunk = config.explorer_steps - self.explorer_timesteps
-                if config.checkpoint_freq > 0:
-                    chunk = min(chunk, config.checkpoint_freq)
-                pretrain(self.explorer, chunk, callback=callback, progress_bar=progress_bar)
-                self.explorer_timesteps = int(self.explorer.num_timesteps)
-                self.save()
-            if self.population is None:
-                self._pre_morl_stage()
-                self.explorer = None  # its buffer lives on in the population
-                if self.buffer.relabel != config.population.relabel:
-                    # relabel: false (the ablation) freezes the MORL stage's learned rewards at insertion; the
-                    # pre-training transitions get theirs frozen at first use (their k-NN values are dropped).
-                    self.buffer.relabel = config.population.relabel
-                    self.buffer.cache_versions.fill(-1)
-                self.population = self._make_population()
-            # Stage 1: the first feedback session (and for teachers that joined while the run was down).
-            if self.learner is not None and self.last_feedback_step is None and self._segments_available():
-                self._feedback(list(self.active), self.num_timesteps)
-                self.save()
-            # Stages 2-3: MORL/D on the learned vector reward, with periodic feedback.
-            bar = None
-            callbacks = [] if callback is None else [callback]
-            if progress_bar and self.num_timesteps < target:
-                from tqdm.rich import tqdm
-
-                bar = tqdm(total=target, initial=self.num_timesteps, desc="LEMUR MORL/D")
-                callbacks.append(PopulationProgress(bar))
-            try:
-                while self.num_timesteps < target:
-                    self._due_events()
-                    steps = min(self.population.exchange_every, target - self.num_timesteps)
-                    if not self.population.train_turn(steps, CallbackList(list(callbacks))):
-                        break
-                    self._after_turn()
-                    if config.checkpoint_freq > 0 and self.num_timesteps - self.last_checkpoint_step >= config.checkpoint_freq:
-                        self.save()
-            finally:
-                if bar is not None:
-                    bar.close()
-            self.save()
-        finally:
-            self.wall_time_s += time.perf_counter() - start
-        return self
-
-    def _due_events(self) -> None:
-        assert self.population is not None
-        step = self.num_timesteps
-        for name, start in self.start_steps.items():
-            if name not in self.active and start <= step:
-                self.add_teacher(name)
-        truth = self.ground_truth_weights(step)
-        if truth is not None:
-            self.population.teacher_weights = truth
-            if self.oracle and not np.allclose(truth, self.reward.teacher_weights):
-                self.reward.set_teacher_weights(truth)
-        self._refit_human_teachers()
-        if self.learner is not None and self._budget_left():
-            if self.last_feedback_step is None:
-                # Without pre-training the first session waits until the buffer holds one segment per query.
-                if self._segments_available():
-                    self._feedback(list(self.active), step)
-            elif step - self.last_feedback_step >= self._feedback_interval():
-                self._feedback(list(self.active), step)
-
     # ------------------------------------------------------------------ logging and results
     def _log_extras(self, logger: Any) -> None:
         # Labels given so far: a restarted run replaying its past does not count the later ones already on disk.
-        used_now = self.queries_used() if self.learner is None else self.learner.queries_used(up_to_step=self.num_timesteps)
-        for name, used in used_now.items():
+        for name, used in self.source.queries_used(up_to_step=self.num_timesteps).items():
             logger.record(f"reward/{name}_queries", used)
             if self.learner is not None and name in self.learner.asynchronous_teachers():
                 logger.record(f"reward/{name}_waiting", self.learner.outstanding(name))
@@ -665,46 +584,25 @@ class LEMUR:
             for key in ALIGNMENT_KEYS:
                 logger.record(f"alignment/{key}", self.last_alignment[key])
 
-    def _learned_utility(self, learned: np.ndarray, teacher_index: int) -> np.ndarray:
-        """Teacher ``teacher_index``'s learned utility along an episode, from the learned vector reward (T, m).
-
-        The Naive baseline's single pooled utility stands for every teacher's.
-
-        :param learned: (T, m) learned vector rewards
-        :param teacher_index: position of the teacher among the active ones
-        """
-        return learned[:, teacher_index if learned.shape[1] == len(self.active) else 0]
-
     def alignment(self) -> dict[str, Any] | None:
         """Reward-alignment metrics of the learned models on the last evaluation episodes (None for the Oracle)."""
-        population = self.population
-        truth = self.ground_truth_weights(self.num_timesteps)
-        if self.oracle or population is None or not population.evaluations or truth is None:
+        if self.oracle:
             return None
-        predicted: dict[str, list[np.ndarray]] = {n: [] for n in self.active}
-        true: dict[str, list[np.ndarray]] = {n: [] for n in self.active}
-        policy_ids = []
-        for member, evaluation in enumerate(population.evaluations):
-            for episode in evaluation.episodes:
-                learned = learned_rewards(self.reward, episode, population.weights[member])
-                for j, name in enumerate(self.active):
-                    predicted[name].append(self._learned_utility(learned, j))
-                    true[name].append(episode.native_rewards @ truth[j])
-                policy_ids.append(member)
-        return reward_alignment(predicted, true, gamma=self.config.member.gamma, policy_ids=policy_ids)
+        anchors = [np.asarray(self.teacher(n).anchor, dtype=np.float32) for n in self.active]
+        return front_alignment(
+            self.reward, self.population, self.active, self.ground_truth_weights(self.num_timesteps),
+            lambda learned, j: self.source.learned_utility(learned, j, anchors[j]), self.config.member.gamma,
+        )  # fmt: skip
 
     def results(self) -> dict[str, Any]:
         """The run's figures, as ``results.json`` holds them (see the README for the schema; undefined figures are
         None, never NaN, so the file is strict JSON)."""
-        return _without_nan(self._results())
-
-    def _results(self) -> dict[str, Any]:
         population = self.population
         if population is not None and not population.evaluations:
             population.evaluate()  # e.g. a run resumed after its budget was spent: evaluations are not checkpointed
         report = population.report() if population is not None else {}
         alignment = self.alignment()
-        return {
+        return without_nan({
             "env": self.env_id,
             "algo": self.algo,
             "seed": self.seed,
@@ -726,7 +624,7 @@ class LEMUR:
             "success_rate": report.get("success_rate"),
             **evaluation_protocol(self.config),
             **self._extra_results(),
-        }  # fmt: skip
+        })  # fmt: skip
 
     # ------------------------------------------------------------------ use
     def pareto_front(self) -> list[dict[str, Any]]:
@@ -772,161 +670,104 @@ class LEMUR:
 
         :param path: the run directory (default: this run's)
         """
-        run_dir = Path(path) if path is not None else self.run_dir
-        tmp, final, previous = run_dir / f"{CHECKPOINT}.tmp", run_dir / CHECKPOINT, run_dir / f"{CHECKPOINT}.prev"
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
+        store = self.store if path is None else RunStore(path)
+        store.write(self._write_checkpoint)
+        self.last_checkpoint_step = self.num_timesteps
+
+    def _write_checkpoint(self, folder: Path) -> dict[str, Any]:
         if self.population is None and self.explorer is not None:
-            self.explorer.save(tmp / "explorer.zip")
+            self.explorer.save(folder / "explorer.zip")
         elif self.population is not None:
-            self.population.save(tmp / "population")
-        self._save_extra(tmp)
-        if self.learner is not None:
-            self.learner.save_models(tmp / "reward_models")
-        save_to_pkl(tmp / "buffer.pkl", self.buffer)
-        rng = {
-            "numpy": np.random.get_state(),  # noqa: NPY002  (SB3 samples batches from the global generator)
-            "torch": th.get_rng_state(),
-            "python": random.getstate(),
-            "query": None if self.learner is None else self.learner.query_rng.bit_generator.state,
-            "trainers": {} if self.learner is None else self.learner.rng_states(),
-            "teachers": {t.name: t.rng.bit_generator.state for t in self.all_teachers if hasattr(t, "rng")},
-        }  # fmt: skip
-        with open(tmp / "rng.pkl", "wb") as handle:
-            pickle.dump(rng, handle)
-        state = {
+            self.population.save(folder / "population")
+        self._save_extra(folder)
+        self.source.save(folder)
+        save_to_pkl(folder / BUFFER_FILE, self.buffer)
+        teachers = {t.name: t.rng.bit_generator.state for t in self.all_teachers if hasattr(t, "rng")}
+        save_rng(folder, {**self.source.rng_state(), "teachers": teachers})
+        return {
             "env_id": self.env_id, "seed": self.seed, "oracle": self.oracle, "algo": self.algo,
             "config": self.config.to_dict(),
             "explorer_timesteps": self.explorer_timesteps, "num_timesteps": self.num_timesteps, "active": self.active,
             "last_feedback_step": self.last_feedback_step, "sessions": self.sessions, "wall_time_s": self.wall_time_s,
             "has_population": self.population is not None,
-            "extra": self._extra_state(),
+            "extra": {**self.source.state(), **self._extra_state()},
         }  # fmt: skip
-        (tmp / STATE_FILE).write_text(json.dumps(state, indent=2))
-        commit_directory(tmp, final, previous)
-        self.last_checkpoint_step = self.num_timesteps
 
     @staticmethod
     def checkpoint_dirs(run_dir: str | os.PathLike) -> list[Path]:
         """The run's checkpoint folders that hold a state file, newest first: ``checkpoint``, then ``checkpoint.prev``
         (and ``checkpoint.old``, the name of older versions)."""
-        run_dir = Path(run_dir)
-        return [run_dir / name for name in CHECKPOINTS if (run_dir / name / STATE_FILE).exists()]
+        return RunStore(run_dir).checkpoint_dirs()
 
     @staticmethod
     def checkpoint_dir(run_dir: str | os.PathLike) -> Path:
         """The newest checkpoint folder of a run whose files match their manifest."""
-        found = LEMUR.checkpoint_dirs(run_dir)
-        for checkpoint in found:
-            try:
-                verify_directory(checkpoint)
-                return checkpoint
-            except CorruptCheckpointError:
-                continue
-        if found:
-            raise ConfigError(f"every checkpoint of {run_dir} is damaged ({', '.join(p.name for p in found)})")
-        raise ConfigError(f"{run_dir} is not a LEMUR run directory: it has no {CHECKPOINT}/{STATE_FILE}")
+        return RunStore(run_dir).newest_intact()
 
     @classmethod
     def load(cls, run_dir: str | os.PathLike, log_formats: list[str] | None = None, verbose: int = 1) -> LEMUR:
-        """Restore a run from its newest intact checkpoint: counters, RNG states, buffer, reward models, explorer or
-        population.
+        """Restore a run of this class's algorithms from its newest intact checkpoint: counters, RNG states, buffer,
+        reward models, explorer or population (a run of any algorithm: :func:`sb3_lemur.algorithms.load_run`).
 
-        Each checkpoint folder is checked against its manifest, then loaded; a damaged one (a file missing, truncated or
-        altered, or one that fails to load) is reported with the file named, renamed ``<name>.corrupt-<time>`` (so the
-        next save cannot rotate it into ``checkpoint.prev``) and the previous checkpoint is tried. Labels written after
-        the checkpoint are kept (they are on disk) and count towards the budget.
+        A damaged checkpoint is reported, renamed ``<name>.corrupt-<time>`` and the previous one is tried (see
+        :meth:`RunStore.restore <sb3_lemur.run_store.RunStore.restore>`). Labels written after the checkpoint are kept
+        (they are on disk) and count towards the budget.
 
         :param run_dir: the run directory
         :param log_formats: SB3 logger formats
         :param verbose: 0 or 1
-        :raises ConfigError: when the run has no checkpoint, or none is intact
+        :raises ConfigError: when the run has no checkpoint, none is intact, or it is a run of another algorithm
         """
-        found = cls.checkpoint_dirs(run_dir)
-        if not found:
-            raise ConfigError(f"{run_dir} is not a LEMUR run directory: it has no {CHECKPOINT}/{STATE_FILE}")
-        errors = []
-        for checkpoint in found:
-            try:
-                verify_directory(checkpoint)
-                return cls._load_checkpoint(checkpoint, Path(run_dir), log_formats, verbose)
-            except ConfigError:
-                raise
-            except (
-                CorruptCheckpointError,
-                OSError,
-                EOFError,
-                json.JSONDecodeError,
-                pickle.UnpicklingError,
-                zipfile.BadZipFile,
-                RuntimeError,
-            ) as error:
-                # A file that cannot be read (torch and SB3 raise RuntimeError / BadZipFile on a damaged archive); any
-                # other exception is a bug and propagates, leaving the folders as they are.
-                message = f"checkpoint {checkpoint} is damaged: {error}"
-                errors.append(message)
-                damaged = checkpoint.with_name(f"{checkpoint.name}.corrupt-{time.strftime('%Y%m%dT%H%M%S')}")
-                os.replace(checkpoint, damaged)
-                warnings.warn(f"{message}; moved to {damaged.name}, trying the previous checkpoint", stacklevel=2)
-        raise ConfigError(f"no intact checkpoint in {run_dir}: {'; '.join(errors)}")
+        run_dir = Path(run_dir)
+        return RunStore(run_dir).restore(
+            lambda checkpoint, state: cls._load_checkpoint(checkpoint, state, run_dir, log_formats, verbose)
+        )
 
     @classmethod
     def _load_checkpoint(
-        cls, checkpoint: Path, run_dir: Path, log_formats: list[str] | None = None, verbose: int = 1
+        cls, checkpoint: Path, state: dict[str, Any], run_dir: Path, log_formats: list[str] | None, verbose: int
     ) -> LEMUR:
         """Restore a run from one checkpoint folder (see :meth:`load`)."""
-        state = json.loads((checkpoint / STATE_FILE).read_text())
+        algo = state.get("algo", "lemur")
+        if algo not in cls.RECIPES:
+            raise ConfigError(
+                f"{run_dir} is a run of --algo {algo}, not of {cls.__name__}: restore it with "
+                "sb3_lemur.algorithms.load_run(run_dir) (or python -m sb3_lemur.train --resume)"
+            )
         drop_lost_progress(run_dir, checkpoint, state)
         config = parse_config(state["config"], where=f"{checkpoint / STATE_FILE}")
-        algo = state.get("algo", "lemur")
-        if algo not in cls.ALGOS:
-            from sb3_lemur.algorithms import algorithm_class
-
-            cls = algorithm_class(algo)  # a run of a baseline restores as that baseline
         lemur = cls(
             state["env_id"], config, run_dir, state["seed"], state["oracle"], log_formats=log_formats, verbose=verbose,
-            algo=state.get("algo", "lemur"),
+            algo=algo,
         )  # fmt: skip
         for name in state["active"]:
             if name not in lemur.active:
                 lemur.active.append(name)
-                if lemur.learner is not None:
-                    lemur.learner.add_teacher(lemur.teacher(name))
-        if lemur.oracle:
-            lemur.reward.set_teacher_weights(lemur.ground_truth_weights(state["num_timesteps"]))
-        buffer: RelabelingReplayBuffer = load_from_pkl(checkpoint / "buffer.pkl")
+                lemur.source.add_teacher(lemur.teacher(name), lemur.ground_truth_weights(state["num_timesteps"]))
+        lemur.source.follow_teachers(lemur.ground_truth_weights(state["num_timesteps"]))
+        buffer: RelabelingReplayBuffer = load_from_pkl(checkpoint / BUFFER_FILE)
         buffer.device = lemur.buffer.device
         lemur.buffer = buffer
         lemur.explorer_timesteps = state["explorer_timesteps"]
         lemur.last_feedback_step = state["last_feedback_step"]
         lemur.sessions = state["sessions"]
         lemur.wall_time_s = state["wall_time_s"]
+        lemur.source.load_state(state.get("extra", {}))
         lemur._restore_extra(state.get("extra", {}), checkpoint)
-        if lemur.learner is not None and (checkpoint / "reward_models").exists():
-            lemur.learner.load_models(checkpoint / "reward_models")
+        lemur.source.load(checkpoint)
         if state["has_population"]:
             lemur.explorer = None
             lemur.population = lemur._make_population()
             lemur.population.load_members(checkpoint / "population")
         elif (checkpoint / "explorer.zip").exists():
-            from sb3_lemur.exploration import KNNStateEntropyReward
-
             explorer = type(lemur.explorer).load(checkpoint / "explorer.zip", env=lemur.env, device=config.device)
             buffer.set_reward_function(KNNStateEntropyReward(buffer, seed=lemur.seed, **lemur._entropy_kwargs()))
             buffer.weight = [1.0]
             explorer.replay_buffer = buffer
             lemur.explorer = explorer
         buffer.start_new_episodes()  # the env restarts: no segment may join the pieces before and after the crash
-        with open(checkpoint / "rng.pkl", "rb") as handle:
-            rng = pickle.load(handle)
-        np.random.set_state(rng["numpy"])  # noqa: NPY002
-        th.set_rng_state(rng["torch"])
-        random.setstate(rng["python"])
-        if lemur.learner is not None and rng["query"] is not None:
-            lemur.learner.query_rng.bit_generator.state = rng["query"]
-            for name, trainer_state in (rng["trainers"] or {}).items():
-                if name in lemur.learner.trainers:
-                    lemur.learner.trainers[name].rng.bit_generator.state = trainer_state
+        rng = load_rng(checkpoint)
+        lemur.source.set_rng_state(rng)
         for teacher in lemur.all_teachers:
             if teacher.name in rng["teachers"] and hasattr(teacher, "rng"):
                 teacher.rng.bit_generator.state = rng["teachers"][teacher.name]

@@ -19,16 +19,12 @@ from typing import Any
 import torch as th
 import yaml
 
-from sb3_lemur.algorithms import ALGORITHMS, algorithm_class
+from sb3_lemur.algorithms import ALGOS, algorithm_class, load_run
 from sb3_lemur.atomic_io import write_atomically
 from sb3_lemur.config import ConfigError, available_algos, load_zoo_config, parse_config
-from sb3_lemur.lemur import CHECKPOINT, LEMUR, drop_lost_progress
+from sb3_lemur.lemur import LEMUR
+from sb3_lemur.run_store import ARGS_FILE, CHECKPOINT, CONFIG_FILE, RESULTS_FILE, drop_lost_progress, next_run_dir
 from sb3_lemur.safe_paths import path_under
-
-ALGOS = tuple(ALGORITHMS)
-ARGS_FILE = "args.yml"
-CONFIG_FILE = "config.yml"
-RESULTS_FILE = "results.json"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -62,13 +58,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--port", type=int, help="TCP port of the labelling page (default: a free one)")
     return parser
-
-
-def next_run_dir(log_folder: Path, algo: str, env_id: str) -> Path:
-    """``LOG_DIR/<algo>/<env>_<n>`` with n one above the highest existing (rl-zoo's numbering)."""
-    base = log_folder / algo
-    numbers = [int(p.name.rsplit("_", 1)[1]) for p in base.glob(f"{env_id}_*") if p.name.rsplit("_", 1)[1].isdigit()]
-    return base / f"{env_id}_{max(numbers, default=0) + 1}"
 
 
 def write_yaml(path: Path, data: dict[str, Any]) -> None:
@@ -116,7 +105,7 @@ def _resume(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
                 "or start a new run without --resume"
             )
     if LEMUR.checkpoint_dirs(run_dir):
-        lemur = LEMUR.load(run_dir, verbose=args.verbose)
+        lemur = load_run(run_dir, verbose=args.verbose)
     else:
         # Killed before its first checkpoint: start again from step 0 in the same folder, keeping the labels on disk.
         try:

@@ -11,6 +11,7 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from sb3_lemur.algorithms import load_run
 from sb3_lemur.baselines.fpbrl import FPbRL
 from sb3_lemur.baselines.ggf import RunningReturnEstimate, fairness_metrics, ggf, ggf_weights, worst_off_weights
 from sb3_lemur.baselines.settings import PPOConfig
@@ -20,7 +21,6 @@ from sb3_lemur.baselines.welfare_ppo import LEARNED_REWARD_KEY, WelfarePPOPopula
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.config import ConfigError, load_zoo_config
 from sb3_lemur.env_util import collect_random, make_mo_env, make_vec_env
-from sb3_lemur.lemur import LEMUR
 from sb3_lemur.preferences.datasets import PreferenceDataset
 from sb3_lemur.preferences.query_sampling import EntropyQuerySampler
 from sb3_lemur.preferences.segments import SegmentBatch
@@ -362,7 +362,7 @@ def test_fpbrl_end_to_end_results_and_resume(tmp_path: Path, env_id: str, one_to
     member = type(fpbrl.population.members[0]).__name__
     assert member == ("SACDiscrete" if env_id == DISCRETE_ENV_ID else "PPO")
 
-    resumed = LEMUR.load(run_dir, verbose=0)
+    resumed = load_run(run_dir, verbose=0)
     assert isinstance(resumed, FPbRL)
     np.testing.assert_allclose(resumed.return_estimate.value, fpbrl.return_estimate.value)
     assert resumed.return_estimate.count == fpbrl.return_estimate.count
@@ -389,7 +389,7 @@ def test_fpbrl_adds_a_teacher_mid_run(tmp_path: Path, one_torch_thread: None) ->
     used = fpbrl.queries_used()
     assert used["A"] == used["B"] == fpbrl.welfare_learner.welfare_queries_used() and 0 < used["C"] < used["A"]
     assert len(fpbrl.results()["fairness"]["ggf_weights"]) == 3
-    resumed = LEMUR.load(tmp_path / "run", verbose=0)
+    resumed = load_run(tmp_path / "run", verbose=0)
     assert resumed.queries_used() == used and resumed.reward.reward_dim == 3
 
 

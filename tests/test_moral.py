@@ -17,6 +17,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 from torch import nn
 
+from sb3_lemur.algorithms import load_run
 from sb3_lemur.baselines.airl import (
     AdversarialIRL,
     AIRLDiscriminator,
@@ -35,7 +36,6 @@ from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.config import ConfigError, load_zoo_config
 from sb3_lemur.env_util import make_mo_env, make_vec_env
 from sb3_lemur.envs.two_goal_point import GOAL_A, GOAL_B, TwoGoalPointEnv
-from sb3_lemur.lemur import LEMUR
 from sb3_lemur.morld.members import make_member
 from sb3_lemur.preferences.datasets import PreferenceDataset
 from sb3_lemur.train import main as train_main
@@ -300,7 +300,7 @@ def test_moral_resumes_after_the_pre_morl_stage_without_retraining_or_losing_lab
 
     monkeypatch.setattr(MORAL, "_train_expert", no_retraining)
     monkeypatch.setattr(MORAL, "_train_airl", no_retraining)
-    resumed = LEMUR.load(tmp_path, verbose=0)
+    resumed = load_run(tmp_path, verbose=0)
     assert isinstance(resumed, MORAL) and resumed.queries_used() == {"A": 2, "B": 1}
     np.testing.assert_allclose(resumed.posterior.weights, posterior_before, rtol=1e-9)  # rebuilt from the stored labels
     assert [step for step, _ in resumed.weight_history] == [0, 40, 80, 120]
@@ -351,7 +351,7 @@ def test_a_crash_inside_the_pre_morl_stage_redoes_only_the_unfinished_piece(tmp_
     assert state["extra"]["artefacts"] == sorted(
         ["expert_A.zip", "demos_A.npz", "expert_B.zip", "demos_B.npz", "generator_A.zip", "discriminator_A.pt"]
     )
-    resumed = LEMUR.load(tmp_path, verbose=0)
+    resumed = load_run(tmp_path, verbose=0)
     assert resumed.reward is None and resumed.population is None
     calls.clear()
     resumed.learn(total_timesteps=0)  # finishes the pre-MORL stage only

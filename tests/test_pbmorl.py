@@ -10,11 +10,11 @@ import pytest
 import torch as th
 from scipy.stats import spearmanr
 
+from sb3_lemur.algorithms import load_run
 from sb3_lemur.baselines.pbmorl import NativeObjectiveReward, PbMORL, PbMORLNaiveLearner, PbMORLUtilitarianLearner
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.config import load_zoo_config
 from sb3_lemur.env_util import make_vec_env
-from sb3_lemur.lemur import LEMUR
 from sb3_lemur.preferences.teachers import ScriptedTeacher, TeacherPanel
 from sb3_lemur.reward_models.config import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
@@ -122,7 +122,7 @@ def test_pbmorl_runs_end_to_end_on_native_objectives_and_resumes(tmp_path: Path,
     population = run.population
     assert population.objective_names == ["obj0", "obj1"] and population.weights.shape == (2, 2)
     assert run.queries_used() == {"A": 30, "B": 30}
-    restored = LEMUR.load(tmp_path / algo, verbose=0)
+    restored = load_run(tmp_path / algo, verbose=0)
     assert type(restored) is PbMORL and restored.algo == algo and restored.num_timesteps == 300
     restored.learn()
     results = restored.results()
@@ -145,7 +145,7 @@ def test_pbmorl_on_discrete_actions_uses_envelope_q_learning_and_resumes(tmp_pat
     assert population.m == 2 and population.weights.shape == (2, 2)  # evaluation weights over the native objectives
     obs = run.eval_env.reset(seed=0)[0]
     before = [member.predict(obs)[0] for member in population.members]
-    restored = LEMUR.load(tmp_path / "run", verbose=0)
+    restored = load_run(tmp_path / "run", verbose=0)
     assert isinstance(restored.population, EnvelopePopulation) and restored.num_timesteps == 300
     assert [member.predict(obs)[0] for member in restored.population.members] == before
     restored.learn()

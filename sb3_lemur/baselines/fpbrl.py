@@ -20,17 +20,103 @@ from sb3_lemur.baselines.ggf import RunningReturnEstimate, fairness_metrics, ggf
 from sb3_lemur.baselines.welfare_learner import WELFARE, WelfareRewardLearner
 from sb3_lemur.baselines.welfare_ppo import WelfarePPOPopulation
 from sb3_lemur.config import ConfigError, LemurConfig
-from sb3_lemur.lemur import ALIGNMENT_KEYS, LEMUR
+from sb3_lemur.lemur import LEMUR
 from sb3_lemur.metrics.alignment import reward_alignment
 from sb3_lemur.morld.evaluation import learned_rewards
 from sb3_lemur.morld.population import MORLDPopulation
-from sb3_lemur.preferences.query_sampling import make_query_sampler
+from sb3_lemur.populations import member_kwargs
+from sb3_lemur.preferences.segments import EpisodeStore, valid_segment_starts
 from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
-from sb3_lemur.reward_learner import PreferenceRewardLearner
+from sb3_lemur.recipes import Recipe
+from sb3_lemur.reward_models.training import FitResult
+from sb3_lemur.reward_source import PreferenceRewardSource, RewardSource, preference_source
+from sb3_lemur.run_store import ALIGNMENT_KEYS
 
 # Best-permutation matching of learned components to teachers is tried for at most this many teachers (K! orders).
 MAX_MATCHED_TEACHERS = 5
 FAIRNESS_KEYS = ("welfare", "coefficient_of_variation", "min_objective")
+
+
+class WelfareRewardSource(PreferenceRewardSource):
+    """FPbRL's reward source: a K-dim welfare reward model learned from GGF-welfare preferences over the K teachers.
+
+    A session asks up to ``queries_per_session`` welfare queries within the budget ``total_queries`` (welfare queries
+    in all: each costs each teacher one judgement, so the per-teacher budget equals LEMUR's), then refits on every
+    welfare label, also when the budget is spent (a joining teacher's rebuilt model must be fitted).
+    """
+
+    @property
+    def welfare_learner(self) -> WelfareRewardLearner:
+        """The welfare reward learner."""
+        assert isinstance(self.learner, WelfareRewardLearner)
+        return self.learner
+
+    def objective_names(self, active: list[str]) -> list[str]:
+        return [f"{WELFARE}_{j}" for j in range(len(active))]
+
+    def learned_utility(self, learned: np.ndarray, index: int, anchor: np.ndarray) -> np.ndarray:
+        return learned[:, index]
+
+    def budget_left(self, step: int) -> bool:
+        return self.welfare_learner.welfare_queries_used() < self.total_queries
+
+    def feedback(self, names: list[str], step: int, store: EpisodeStore) -> dict[str, FitResult]:
+        learner = self.welfare_learner
+        due = min(self.queries_per_session, self.total_queries - learner.welfare_queries_used())
+        if due > 0 and len(valid_segment_starts(store, learner.segment_length, False)[0]) > 0:
+            learner.collect(store, due, step)
+        fits = learner.update()
+        self.last_fit = {n: {"loss": f.loss, "accuracy": f.accuracy, "queries": f.n_queries} for n, f in fits.items()}
+        return fits
+
+    def state(self) -> dict[str, Any]:
+        return {"join_offsets": dict(self.welfare_learner.join_offsets)}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.welfare_learner.join_offsets.update({k: int(v) for k, v in state.get("join_offsets", {}).items()})
+
+
+def welfare_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
+    """:class:`WelfareRewardSource` on a run (its segments are never padded: the welfare model has no absorbing state).
+
+    :param lemur: the run
+    :param panel: the teachers active at step 0
+    """
+    source = preference_source(WelfareRewardLearner, lemur, panel, ggf_weights=lemur.config.fpbrl.ggf_weights)
+    lemur.return_estimate.reset(len(panel))
+    return WelfareRewardSource(source.learner, source.queries_per_session, source.total_queries, source.refit_labels)
+
+
+def ggf_population(lemur: Any) -> Any:
+    """One policy on ``lambda . r_hat``: SB3 PPO (:class:`WelfarePPOPopulation`) on continuous actions, a MORL/D
+    population of one SAC-discrete member on discrete ones, its weight set to lambda.
+
+    :param lemur: the FPbRL run (its return estimate and :meth:`FPbRL.current_weight`)
+    """
+    config, pop = lemur.config, lemur.config.population
+    population: Any
+    if isinstance(lemur.env.action_space, spaces.Discrete):
+        population = MORLDPopulation(
+            lemur.env, lemur.reward, lemur.eval_env, pop_size=1, storage=lemur.buffer, exchange_every=pop.exchange_every,
+            update_passes=0, weight_adaptation=None, transfer=False, shared_buffer=True, weight_init="mean",
+            objective_names=lemur.objective_names(), relabel=pop.relabel, scalarization="ws",
+            eval_episodes=config.eval_episodes, gamma=config.member.gamma, teacher_weights=lemur.ground_truth_weights(0),
+            teacher_names=list(lemur.active), ref_point=lemur.active_ref_point(),
+            member_kwargs=member_kwargs(config, lemur.env.action_space), seed=lemur.seed, log_dir=lemur.run_dir,
+            log_formats=lemur.log_formats, verbose=lemur.verbose,
+        )  # fmt: skip
+        population.set_weight(0, lemur.current_weight())
+        return population
+    return WelfarePPOPopulation(
+        lemur.env, lemur.reward, lemur.eval_env, lemur.buffer, config.ppo, lemur.return_estimate, lemur.current_weight,
+        exchange_every=pop.exchange_every, eval_episodes=config.eval_episodes, gamma=config.member.gamma,
+        teacher_weights=lemur.ground_truth_weights(0), teacher_names=list(lemur.active),
+        ref_point=lemur.active_ref_point(), objective_names=lemur.objective_names(), seed=lemur.seed,
+        device=config.device, log_dir=lemur.run_dir, log_formats=lemur.log_formats, verbose=lemur.verbose,
+    )  # fmt: skip
+
+
+RECIPES = {"fpbrl": Recipe("fpbrl", welfare_source, ggf_population, section="fpbrl", pads_terminations=False)}
 
 
 class FPbRL(LEMUR):
@@ -56,9 +142,7 @@ class FPbRL(LEMUR):
     :param algo: ``"fpbrl"``; other parameters as :class:`~sb3_lemur.lemur.LEMUR` (``oracle`` must be False)
     """
 
-    pads_terminations = False  # its reward models have no absorbing state: segments are never padded
-
-    ALGOS: tuple[str, ...] = ("fpbrl",)
+    RECIPES = RECIPES
 
     def __init__(
         self,
@@ -82,7 +166,6 @@ class FPbRL(LEMUR):
                 raise ConfigError(f"fpbrl.ggf_weights: {error}") from None
         self.return_estimate = RunningReturnEstimate(len(config.teachers), config.fpbrl.return_decay)
         super().__init__(env_id, config, run_dir, seed, False, teachers, log_formats, verbose, algo)
-        self.discrete = isinstance(self.env.action_space, spaces.Discrete)
 
     @property
     def welfare_learner(self) -> WelfareRewardLearner:
@@ -90,40 +173,15 @@ class FPbRL(LEMUR):
         assert isinstance(self.learner, WelfareRewardLearner)
         return self.learner
 
-    # ------------------------------------------------------------------ reward and weights
-    def _make_reward_source(self, panel: TeacherPanel) -> tuple[PreferenceRewardLearner | None, Any]:
-        config = self.config
-        learner = WelfareRewardLearner(
-            panel, self.env.observation_space, self.env.action_space, self.run_dir / "preferences", config.reward_model,
-            config.segment_length, make_query_sampler(config.query_sampler, pad_terminations=False), seed=self.seed,
-            ggf_weights=config.fpbrl.ggf_weights,
-        )  # fmt: skip
-        self.return_estimate.reset(len(panel))
-        return learner, learner.vector_reward
+    @property
+    def discrete(self) -> bool:
+        """Whether the env's actions are discrete (one SAC-discrete member instead of PPO)."""
+        return isinstance(self.env.action_space, spaces.Discrete)
 
+    # ------------------------------------------------------------------ weights
     def current_weight(self) -> np.ndarray:
         """lambda: the GGF weights placed worst-off first by the running return estimate J."""
         return worst_off_weights(self.return_estimate.value, self.welfare_learner.omega)
-
-    def _objective_names(self) -> list[str]:
-        return [f"{WELFARE}_{j}" for j in range(len(self.active))]
-
-    def _feedback(self, names: list[str], step: int) -> None:
-        """A welfare session: up to ``queries_per_session`` welfare queries within the budget, then a refit on all
-        welfare labels (also when the budget is spent: a joining teacher's rebuilt model must be fitted)."""
-        learner, config = self.welfare_learner, self.config
-        due = min(config.queries_per_session, config.total_queries - learner.welfare_queries_used())
-        if due > 0 and self._segments_available():
-            learner.collect(self.buffer, due, step)
-        fits = learner.update()
-        self.last_fit = {n: {"loss": f.loss, "accuracy": f.accuracy, "queries": f.n_queries} for n, f in fits.items()}
-        if fits and config.relabel_all:
-            self.buffer.relabel_all()
-        self.sessions += 1
-        self.last_feedback_step = step
-
-    def _budget_left(self) -> bool:
-        return self.welfare_learner.welfare_queries_used() < self.config.total_queries
 
     def add_teacher(self, teacher: Teacher | str) -> None:
         """As LEMUR's; K grows, the welfare model is rebuilt and refitted, J restarts and lambda becomes uniform."""
@@ -133,33 +191,6 @@ class FPbRL(LEMUR):
             self.population.set_weight(0, self.current_weight())
 
     # ------------------------------------------------------------------ policy
-    def _make_population(self) -> MORLDPopulation:
-        config, pop = self.config, self.config.population
-        population: MORLDPopulation
-        if self.discrete:
-            member = config.member
-            member_kwargs = self._member_kwargs()
-            population = MORLDPopulation(
-                self.env, self.reward, self.eval_env, pop_size=1, storage=self.buffer, exchange_every=pop.exchange_every,
-                update_passes=0, weight_adaptation=None, transfer=False, shared_buffer=True, weight_init="mean",
-                objective_names=self._objective_names(), relabel=pop.relabel, scalarization="ws",
-                eval_episodes=config.eval_episodes, gamma=member.gamma, teacher_weights=self.ground_truth_weights(0),
-                teacher_names=list(self.active), ref_point=self._active_ref_point(), member_kwargs=member_kwargs,
-                seed=self.seed, log_dir=self.run_dir, log_formats=self.log_formats, verbose=self.verbose,
-            )  # fmt: skip
-            population.set_weight(0, self.current_weight())
-        else:
-            population = WelfarePPOPopulation(
-                self.env, self.reward, self.eval_env, self.buffer, config.ppo, self.return_estimate, self.current_weight,
-                exchange_every=pop.exchange_every, eval_episodes=config.eval_episodes, gamma=config.member.gamma,
-                teacher_weights=self.ground_truth_weights(0), teacher_names=list(self.active),
-                ref_point=self._active_ref_point(), objective_names=self._objective_names(), seed=self.seed,
-                device=config.device, log_dir=self.run_dir, log_formats=self.log_formats, verbose=self.verbose,
-            )  # fmt: skip
-        population.on_log = self._log_extras
-        self.buffer._weight = None  # the explorer's 1-dim weight; the policy reads rewards through its own path
-        return population
-
     def _after_turn(self) -> None:
         population = self.population
         if self.discrete and population is not None and population.evaluations:
@@ -168,12 +199,11 @@ class FPbRL(LEMUR):
 
     # ------------------------------------------------------------------ checkpoints
     def _extra_state(self) -> dict[str, Any]:
-        return {"return_estimate": self.return_estimate.state_dict(), "join_offsets": dict(self.welfare_learner.join_offsets)}
+        return {"return_estimate": self.return_estimate.state_dict()}
 
     def _restore_extra(self, state: dict[str, Any], checkpoint: Path) -> None:
         if "return_estimate" in state:
             self.return_estimate.load_state_dict(state["return_estimate"])
-        self.welfare_learner.join_offsets.update({k: int(v) for k, v in state.get("join_offsets", {}).items()})
 
     # ------------------------------------------------------------------ reports
     def fairness(self) -> dict[str, Any]:
@@ -206,7 +236,7 @@ class FPbRL(LEMUR):
         for key in FAIRNESS_KEYS:
             if fairness[key] is not None and np.isfinite(fairness[key]):
                 logger.record(f"fairness/{key}", fairness[key])
-        names = self._objective_names()
+        names = self.objective_names()
         for j, value in enumerate(fairness["lambda"] or []):
             logger.record(f"fairness/lambda_{names[j]}", value)
         for j, value in enumerate(fairness["return_estimate"]):
@@ -246,4 +276,4 @@ class FPbRL(LEMUR):
         return best
 
 
-__all__ = ["FPbRL"]
+__all__ = ["RECIPES", "FPbRL", "WelfareRewardSource", "ggf_population", "welfare_source"]

@@ -31,12 +31,14 @@ from sb3_lemur.env_util import make_mo_env, make_vec_env
 from sb3_lemur.lemur import LEMUR
 from sb3_lemur.morld.members import make_member
 from sb3_lemur.morld.population import MORLDPopulation
+from sb3_lemur.populations import build_morld, member_kwargs
 from sb3_lemur.preferences.datasets import PreferenceDataset
 from sb3_lemur.preferences.query_sampling import UniformQuerySampler
 from sb3_lemur.preferences.segments import SegmentBatch
 from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
-from sb3_lemur.reward_learner import PreferenceRewardLearner
+from sb3_lemur.recipes import Recipe
 from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
+from sb3_lemur.reward_source import QuietRewardSource
 from sb3_lemur.safe_paths import path_under
 
 ARTEFACT_DIR = "moral"  # inside the checkpoint folder
@@ -85,6 +87,69 @@ class _ActiveQueryCallback(BaseCallback):
         return True
 
 
+class MoralRewardSource(QuietRewardSource):
+    """MORAL's reward source as LEMUR's loop sees it: no preference-trained reward (the frozen AIRL rewards take its
+    place once stage 2 is done; until then ``reward`` is None) and the labels of its active queries, one durable dataset
+    per teacher. The queries themselves are asked by :class:`MORAL` (volume removal on its weight posterior).
+
+    :param datasets: teacher name -> its dataset
+    """
+
+    def __init__(self, datasets: dict[str, PreferenceDataset]):
+        super().__init__(None)
+        self.datasets = datasets
+
+    def queries_used(self, up_to_step: int | None = None) -> dict[str, int]:
+        return {name: len(dataset) for name, dataset in self.datasets.items()}
+
+
+def moral_source(lemur: Any, panel: TeacherPanel) -> MoralRewardSource:
+    """MORAL's source: a dataset per teacher, under ``preferences/<teacher>/``.
+
+    :param lemur: the run
+    :param panel: the teachers (all active from step 0)
+    """
+    obs_space, action_space = lemur.env.observation_space, lemur.env.action_space
+    if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
+        raise ConfigError(f"MORAL needs a flat Box observation space, {lemur.env_id} has {obs_space}")
+    obs_dim = int(obs_space.shape[0])
+    action_dim = 1 if isinstance(action_space, spaces.Discrete) else int(np.prod(action_space.shape))
+    return MoralRewardSource({
+        name: PreferenceDataset.open_or_create(
+            path_under(lemur.run_dir, "preferences", name), name, obs_dim, action_dim, lemur.config.segment_length
+        )
+        for name in panel.names
+    })  # fmt: skip
+
+
+def moral_member_kwargs(config: Any, action_space: Any) -> dict[str, Any]:
+    """The stage-3 SAC of Appendix F's MORAL table (policy and Q learning rate, batch size), SB3's default entropy
+    target; the rest (gamma, network, train frequency) as LEMUR's members.
+
+    :param config: the run's configuration
+    :param action_space: the env's action space
+    """
+    kwargs = member_kwargs(config, action_space)
+    for key in ("critic_learning_rate", "target_entropy_scale", "target_entropy_convention"):
+        kwargs.pop(key, None)
+    kwargs.update(learning_rate=config.moral.sac_learning_rate, batch_size=config.moral.sac_batch_size)
+    return kwargs
+
+
+def moral_population(lemur: Any) -> MORLDPopulation:
+    """One SAC (a MORL/D population of 1, no PSA, no transfer) at the posterior-mean weight.
+
+    :param lemur: the MORAL run (its posterior)
+    """
+    population = build_morld(lemur, single=True, kwargs=moral_member_kwargs(lemur.config, lemur.env.action_space))
+    population.set_weight(0, lemur.posterior.mean())
+    return population
+
+
+# Its reward models have no absorbing state: segments are never padded.
+RECIPES = {"moral": Recipe("moral", moral_source, moral_population, section="moral", pads_terminations=False)}
+
+
 class MORAL(LEMUR):
     """MORAL on LEMUR's pipeline: same explorer, teachers, run directory, checkpoints and ``results.json``.
 
@@ -116,9 +181,7 @@ class MORAL(LEMUR):
     AIRL rewards are trained before the MORL stage).
     """
 
-    pads_terminations = False  # its reward models have no absorbing state: segments are never padded
-
-    ALGOS: tuple[str, ...] = ("moral",)
+    RECIPES = RECIPES
 
     def __init__(
         self,
@@ -143,17 +206,9 @@ class MORAL(LEMUR):
         super().__init__(env_id, config, run_dir, seed, False, teachers, log_formats, verbose, algo)
         if self.ground_truth_weights(0) is None:
             raise ConfigError("MORAL's experts need each teacher's ground-truth weights: use scripted teachers")
-        obs_space, action_space = self.env.observation_space, self.env.action_space
-        if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
-            raise ConfigError(f"MORAL needs a flat Box observation space, {env_id} has {obs_space}")
-        self.obs_dim = int(obs_space.shape[0])
-        action_dim = 1 if isinstance(action_space, spaces.Discrete) else int(np.prod(action_space.shape))
-        self.datasets = {
-            name: PreferenceDataset.open_or_create(
-                path_under(self.run_dir, "preferences", name), name, self.obs_dim, action_dim, config.segment_length
-            )
-            for name in self.active
-        }
+        assert isinstance(self.source, MoralRewardSource)
+        self.datasets = self.source.datasets
+        self.obs_dim = int(self.env.observation_space.shape[0])
         moral = config.moral
         self.posterior = BradleyTerryWeightPosterior.from_dirichlet(
             len(self.active), moral.posterior_particles, moral.bt_beta, seed=seed
@@ -165,20 +220,9 @@ class MORAL(LEMUR):
         self.expert_utility: dict[str, float] = {}
         self.airl_stats: dict[str, dict[str, float]] = {}
 
-    # ------------------------------------------------------------------ LEMUR hooks
-    def _make_reward_source(self, panel: TeacherPanel) -> tuple[PreferenceRewardLearner | None, Any]:
-        """No preference-trained reward: the frozen AIRL rewards take its place once stage 2 is done."""
-        return None, None
-
-    def _objective_names(self) -> list[str]:
-        return list(self.active)
-
+    # ------------------------------------------------------------------ LEMUR's loop, with MORAL's queries
     def add_teacher(self, teacher: Teacher | str) -> None:
         raise ConfigError("MORAL cannot add a teacher mid-run: its experts and AIRL rewards are trained before the MORL stage")
-
-    def queries_used(self) -> dict[str, int]:
-        """Labels stored per teacher."""
-        return {name: len(dataset) for name, dataset in self.datasets.items()}
 
     def _budget_left(self) -> bool:
         return sum(self.queries_used().values()) < self.config.moral.active_queries
@@ -205,23 +249,6 @@ class MORAL(LEMUR):
                 self._train_airl(index, name)
                 self.save()
         self.reward = self._frozen_reward()
-
-    def _single_policy(self) -> bool:
-        return True  # one SAC on the posterior-mean scalarisation (the Utilitarian baseline's optimiser)
-
-    def _member_kwargs(self) -> dict[str, Any]:
-        """The stage-2 SAC of Appendix F's MORAL table (policy and Q learning rate, batch size), SB3's default entropy
-        target; the rest (gamma, network, train frequency) as LEMUR's members."""
-        kwargs = super()._member_kwargs()
-        for key in ("critic_learning_rate", "target_entropy_scale", "target_entropy_convention"):
-            kwargs.pop(key, None)
-        kwargs.update(learning_rate=self.config.moral.sac_learning_rate, batch_size=self.config.moral.sac_batch_size)
-        return kwargs
-
-    def _make_population(self) -> MORLDPopulation:
-        population = super()._make_population()
-        population.set_weight(0, self.posterior.mean())
-        return population
 
     def _due_events(self) -> None:
         super()._due_events()
@@ -423,4 +450,4 @@ class MORAL(LEMUR):
         }
 
 
-__all__ = ["MORAL"]
+__all__ = ["MORAL", "RECIPES", "MoralRewardSource", "moral_member_kwargs", "moral_population", "moral_source"]

@@ -32,14 +32,16 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
-from sb3_lemur.baselines.naive import POOLED, PooledRewardLearner
 from sb3_lemur.lemur import LEMUR
-from sb3_lemur.preferences.query_sampling import make_query_sampler
+from sb3_lemur.pooled_learner import POOLED, PooledRewardLearner
+from sb3_lemur.populations import morld_population
 from sb3_lemur.preferences.teachers import TeacherPanel
+from sb3_lemur.recipes import Recipe
 from sb3_lemur.reward_learner import PreferenceRewardLearner, preference_data
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.reward_models.training import FitResult, PreferenceData
+from sb3_lemur.reward_source import PreferenceRewardSource, RewardSource, preference_source
 
 VARIANTS = ("pbmorl_naive", "pbmorl_utilitarian")
 
@@ -141,8 +143,65 @@ class PbMORLNaiveLearner(PooledRewardLearner):
         return {POOLED: result}
 
 
+def native_objective_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
+    """PbMORL's reward source: a d-dim reward over native objectives (pooled model for ``pbmorl_naive``, one model per
+    teacher averaged for ``pbmorl_utilitarian``).
+
+    :param lemur: the run
+    :param panel: the teachers active at step 0
+    """
+    config = lemur.config
+    if config.reward_model.kind != "weight_conditioned":
+        raise ValueError("PbMORL's reward model is weight-conditioned: set reward_model.kind: weight_conditioned")
+    if lemur.algo == "pbmorl_naive":
+        anchor = np.mean([t.weights for t in config.teachers], axis=0)
+        source = preference_source(PbMORLNaiveLearner, lemur, panel, pooled_anchor=anchor)
+    else:
+        source = preference_source(PbMORLUtilitarianLearner, lemur, panel)
+    return NativeObjectiveSource(source.learner, source.queries_per_session, source.total_queries, source.refit_labels)
+
+
+class NativeObjectiveSource(PreferenceRewardSource):
+    """A preference reward source whose reward is over the d native objectives: a teacher's learned utility is its
+    anchor applied to the learned objectives."""
+
+    def objective_names(self, active: list[str]) -> list[str]:
+        return [f"obj{i}" for i in range(self.reward.reward_dim)]  # short: SB3's stdout logger truncates keys
+
+    def learned_utility(self, learned: np.ndarray, index: int, anchor: np.ndarray) -> np.ndarray:
+        return learned @ anchor
+
+
+def native_objective_population(lemur: Any) -> Any:
+    """MORL/D over the d native objectives on continuous actions; Envelope Q-learning on discrete ones.
+
+    :param lemur: the run
+    """
+    if not isinstance(lemur.env.action_space, spaces.Discrete):
+        return morld_population(lemur)
+    from sb3_lemur.baselines.envelope import EnvelopePopulation
+
+    config = lemur.config
+    return EnvelopePopulation(
+        env=lemur.env, reward_function=lemur.reward, eval_env=lemur.eval_env, pop_size=config.population.pop_size,
+        storage=lemur.buffer, exchange_every=config.population.exchange_every, eval_episodes=config.eval_episodes,
+        gamma=config.member.gamma, teacher_weights=lemur.ground_truth_weights(0), teacher_names=list(lemur.active),
+        ref_point=lemur.active_ref_point(), objective_names=lemur.objective_names(),
+        envelope_kwargs=asdict(config.envelope), seed=lemur.seed, log_dir=lemur.run_dir, log_formats=lemur.log_formats,
+        verbose=lemur.verbose, buffer_size=config.buffer_size, total_timesteps=config.n_timesteps, device=config.device,
+    )  # fmt: skip
+
+
+# Its reward models have no absorbing state: segments are never padded.
+RECIPES = {
+    name: Recipe(name, native_objective_source, native_objective_population, section="envelope", pads_terminations=False)
+    for name in VARIANTS
+}
+
+
 class PbMORL(LEMUR):
-    """PbMORL-naive / PbMORL-utilitarian on LEMUR's pipeline (same explorer, teachers, query schedule, checkpoints).
+    """PbMORL-naive / PbMORL-utilitarian on LEMUR's pipeline (same explorer, teachers, query schedule, checkpoints):
+    LEMUR's loop with PbMORL's recipe (:data:`RECIPES`).
 
     The learned reward is d-dim (native objectives, see the module docstring); MORL/D (continuous actions) or
     :class:`~sb3_lemur.baselines.envelope.EnvelopePopulation` (discrete actions) optimises it.
@@ -150,53 +209,17 @@ class PbMORL(LEMUR):
     :param algo: ``"pbmorl_naive"`` or ``"pbmorl_utilitarian"``; other parameters as :class:`LEMUR`
     """
 
-    pads_terminations = False  # its reward models have no absorbing state: segments are never padded
-
-    ALGOS = VARIANTS
+    RECIPES = RECIPES
 
     def __init__(self, *args: Any, algo: str = "pbmorl_naive", **kwargs: Any):
         super().__init__(*args, algo=algo, **kwargs)
 
-    def _make_reward_source(self, panel: TeacherPanel) -> tuple[PreferenceRewardLearner, TransitionReward]:
-        config = self.config
-        if config.reward_model.kind != "weight_conditioned":
-            raise ValueError("PbMORL's reward model is weight-conditioned: set reward_model.kind: weight_conditioned")
-        args = (
-            panel, self.env.observation_space, self.env.action_space, self.run_dir / "preferences", config.reward_model,
-            config.segment_length, make_query_sampler(config.query_sampler, pad_terminations=False),
-        )  # fmt: skip
-        learner: PreferenceRewardLearner
-        if self.algo == "pbmorl_naive":
-            anchor = np.mean([t.weights for t in config.teachers], axis=0)
-            learner = PbMORLNaiveLearner(*args, seed=self.seed, pooled_anchor=anchor)
-        else:
-            learner = PbMORLUtilitarianLearner(*args, seed=self.seed)
-        return learner, learner.vector_reward
 
-    def _objective_names(self) -> list[str]:
-        return [f"obj{i}" for i in range(self.reward.reward_dim)]  # short: SB3's stdout logger truncates keys
-
-    def _learned_utility(self, learned: np.ndarray, teacher_index: int) -> np.ndarray:
-        """A teacher's learned utility is its anchor applied to the learned native objectives."""
-        return learned @ np.asarray(self.teacher(self.active[teacher_index]).anchor, dtype=np.float32)
-
-    def _make_population(self) -> Any:
-        if not isinstance(self.env.action_space, spaces.Discrete):
-            return super()._make_population()  # MORL/D over the d native objectives
-        from sb3_lemur.baselines.envelope import EnvelopePopulation
-
-        config = self.config
-        population = EnvelopePopulation(
-            env=self.env, reward_function=self.reward, eval_env=self.eval_env, pop_size=config.population.pop_size,
-            storage=self.buffer, exchange_every=config.population.exchange_every, eval_episodes=config.eval_episodes,
-            gamma=config.member.gamma, teacher_weights=self.ground_truth_weights(0), teacher_names=list(self.active),
-            ref_point=self._active_ref_point(), objective_names=self._objective_names(),
-            envelope_kwargs=asdict(config.envelope), seed=self.seed, log_dir=self.run_dir, log_formats=self.log_formats,
-            verbose=self.verbose, buffer_size=config.buffer_size, total_timesteps=config.n_timesteps, device=config.device,
-        )  # fmt: skip
-        population.on_log = self._log_extras
-        self.buffer._weight = None
-        return population
-
-
-__all__ = ["NativeObjectiveReward", "PbMORL", "PbMORLNaiveLearner", "PbMORLUtilitarianLearner"]
+__all__ = [
+    "RECIPES",
+    "NativeObjectiveReward",
+    "NativeObjectiveSource",
+    "PbMORL",
+    "PbMORLNaiveLearner",
+    "PbMORLUtilitarianLearner",
+]

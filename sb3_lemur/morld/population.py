@@ -432,6 +432,17 @@ class MORLDPopulation:
 
         return self.archive.rescore(score)
 
+    def rewards_updated(self, relabel_all: bool) -> None:
+        """The reward models were refitted: PSA's archive is rescored under the new rewards (so it compares members with
+        archived policies under the same rewards), and every storage is relabelled now if ``relabel_all``.
+
+        :param relabel_all: recompute every stale cached reward now instead of at sample time
+        """
+        if self.weight_adaptation == "psa":
+            self.refresh_archive()
+        if relabel_all:
+            self.relabel_all()
+
     def transfer_weights(self, last_trained: int | None = None) -> list[tuple[int, int]]:
         """Weight transfer between neighbours, by ``transfer_rule``.
 

@@ -1,15 +1,21 @@
-"""The query schedule of a LEMUR run (the paper's Algorithm 1): when feedback sessions happen and what each one costs.
+"""The feedback schedule of a LEMUR run (the paper's Algorithm 1): when feedback sessions happen, what each one costs,
+which teachers take part and what their ground-truth weights are at a step.
 
 LEMUR asks each teacher M = ``queries_per_session`` queries in a session: the first right after pre-training, then one
 every ``feedback_interval`` (K) MORL steps, checked at member-turn boundaries (every ``population.exchange_every``
-steps), until the per-teacher budget ``total_queries`` is spent. This module computes that schedule from a config
-without running anything, so a budget can be checked against the MORL stage's length before a run starts.
+steps), until the per-teacher budget ``total_queries`` is spent. :class:`FeedbackSchedule` is the running loop's
+part; :func:`feedback_schedule` computes the same schedule from a config without running anything, so a budget can be
+checked against the MORL stage's length before a run starts.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
+
+from sb3_lemur.preferences.teachers import Teacher
 
 
 @dataclass(frozen=True)
@@ -60,3 +66,69 @@ def labels_spent(config: Any) -> int:
     :param config: the run's configuration
     """
     return sum(session.queries for session in feedback_schedule(config))
+
+
+class FeedbackSchedule:
+    """When LEMUR asks for feedback, and of whom: the first session once the buffer holds a segment, then one every
+    K = ``interval`` MORL steps (checked at member-turn boundaries) while the reward source has budget left; teachers
+    join at their ``start_step``; a scripted teacher's ground-truth weights may change along its weight schedule (read
+    for reporting and by the Oracle only).
+
+    :param teachers: every configured teacher (active or not)
+    :param start_steps: teacher name -> the MORL step at which it joins (0: from the start)
+    :param interval: K, MORL steps between sessions
+    """
+
+    def __init__(self, teachers: list[Teacher], start_steps: dict[str, int], interval: int):
+        self.teachers = list(teachers)
+        self.start_steps = dict(start_steps)
+        self.interval = int(interval)
+        self.active = [name for name, start in self.start_steps.items() if start == 0]
+        self.last_feedback_step: int | None = None
+        self.sessions = 0
+
+    def teacher(self, name: str) -> Teacher:
+        """A teacher by name.
+
+        :param name: its name
+        :raises KeyError: for an unknown name
+        """
+        for teacher in self.teachers:
+            if teacher.name == name:
+                return teacher
+        raise KeyError(name)
+
+    def joining(self, step: int) -> list[str]:
+        """Teachers whose start step has come but who are not active yet.
+
+        :param step: the MORL step
+        """
+        return [name for name, start in self.start_steps.items() if name not in self.active and start <= step]
+
+    def session_due(self, step: int) -> bool:
+        """Whether a session is due at ``step``: the first one (no session yet), or K steps after the last one.
+
+        :param step: the MORL step
+        """
+        return self.last_feedback_step is None or step - self.last_feedback_step >= self.interval
+
+    def record_session(self, step: int) -> None:
+        """A session took place at ``step``.
+
+        :param step: the MORL step
+        """
+        self.sessions += 1
+        self.last_feedback_step = step
+
+    def ground_truth_weights(self, step: int) -> np.ndarray | None:
+        """(m, d) ground-truth weights of the active teachers at ``step``, or None when one has none (a person).
+
+        :param step: the MORL step
+        """
+        rows = []
+        for name in self.active:
+            teacher = self.teacher(name)
+            if not hasattr(teacher, "weights_at"):
+                return None
+            rows.append(teacher.weights_at(step))
+        return np.asarray(rows, dtype=np.float32)
