@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
@@ -251,8 +251,10 @@ class RelabelingReplayBuffer(ReplayBuffer):
             self._fill_cache(rows[start : start + chunk_size], cols[start : start + chunk_size])
 
     # ------------------------------------------------------------------ sampling
-    def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
-        return self.sample_weighted(batch_size, self._weight, env)
+    # SB3's ``sample`` draws the batch's rows and calls ``_get_samples``; the rewards are filled in there.
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        env_inds = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # noqa: NPY002  (as SB3)
+        return self.samples_at(batch_inds, env_inds, self._weight, env)
 
     def sample_weighted(
         self, batch_size: int, weight: np.ndarray | None, env: VecNormalize | None = None
@@ -261,12 +263,53 @@ class RelabelingReplayBuffer(ReplayBuffer):
 
         :param batch_size: number of transitions
         :param weight: the member's weight (m,); None is allowed only for a one-dimensional reward
-        :param env: VecNormalize env whose observation statistics apply (as SB3)
+        :param env: VecNormalize env whose observation and reward statistics apply (as SB3)
+        """
+        return self.samples_at(*self.sample_positions(batch_size), weight, env)
+
+    def sample_positions(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rows and env columns of a uniform batch, drawn as SB3 draws them (from the global numpy generator, which
+        ``set_random_seed`` seeds).
+
+        :param batch_size: number of transitions
+        :return: (batch_size,) rows, (batch_size,) columns
         """
         upper_bound = self.buffer_size if self.full else self.pos
-        # SB3 buffers draw from the global numpy generator, which set_random_seed seeds: stay compatible.
         batch_inds = np.random.randint(0, upper_bound, size=batch_size)  # noqa: NPY002
         env_inds = np.random.randint(0, high=self.n_envs, size=(batch_size,))  # noqa: NPY002
+        return batch_inds, env_inds
+
+    def transitions_at(
+        self, batch_inds: np.ndarray, env_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """Observations, actions, next observations and dones (timeouts removed, (B, 1)) at the given positions, as
+        tensors on the buffer's device.
+
+        :param batch_inds: rows
+        :param env_inds: env columns
+        :param env: VecNormalize env whose observation statistics apply
+        """
+        dones = self.dones[batch_inds, env_inds] * (1 - self.timeouts[batch_inds, env_inds])
+        observations = cast(np.ndarray, self._normalize_obs(self.observations[batch_inds, env_inds, :], env))
+        next_observations = cast(np.ndarray, self._normalize_obs(self.next_observations[batch_inds, env_inds, :], env))
+        return (
+            self.to_torch(observations),
+            self.to_torch(self.actions[batch_inds, env_inds, :]),
+            self.to_torch(next_observations),
+            self.to_torch(dones.reshape(-1, 1)),
+        )
+
+    def samples_at(
+        self, batch_inds: np.ndarray, env_inds: np.ndarray, weight: np.ndarray | None, env: VecNormalize | None = None
+    ) -> ReplayBufferSamples:
+        """The batch at the given positions, its rewards the current vector rewards scalarised with ``weight`` (then
+        normalised by ``env``'s reward statistics, as SB3 does).
+
+        :param batch_inds: rows
+        :param env_inds: env columns
+        :param weight: the member's weight (m,); None is allowed only for a one-dimensional reward
+        :param env: VecNormalize env whose statistics apply
+        """
         vector = self.vector_rewards(batch_inds, env_inds, weight)
         if weight is None:
             if vector.shape[1] != 1:
@@ -274,13 +317,12 @@ class RelabelingReplayBuffer(ReplayBuffer):
             rewards = vector
         else:
             rewards = scalarize(vector, th.as_tensor(weight, dtype=th.float32, device=vector.device), self.scalarization)
-        dones = self.dones[batch_inds, env_inds] * (1 - self.timeouts[batch_inds, env_inds])
+        rewards = rewards.reshape(-1, 1).to(self.device, dtype=th.float32)
+        if env is not None:
+            rewards = self.to_torch(self._normalize_reward(rewards.cpu().numpy(), env)).float()
+        observations, actions, next_observations, dones = self.transitions_at(batch_inds, env_inds, env)
         return ReplayBufferSamples(
-            observations=self.to_torch(self._normalize_obs(self.observations[batch_inds, env_inds, :], env)),
-            actions=self.to_torch(self.actions[batch_inds, env_inds, :]),
-            next_observations=self.to_torch(self._normalize_obs(self.next_observations[batch_inds, env_inds, :], env)),
-            dones=self.to_torch(dones.reshape(-1, 1)),
-            rewards=rewards.reshape(-1, 1).to(self.device, dtype=th.float32),
+            observations=observations, actions=actions, next_observations=next_observations, dones=dones, rewards=rewards
         )
 
     # ------------------------------------------------------------------ pickling (SB3 save/load_replay_buffer)

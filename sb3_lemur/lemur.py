@@ -19,7 +19,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
@@ -40,7 +40,7 @@ from sb3_lemur.preferences.segments import valid_segment_starts
 from sb3_lemur.preferences.teachers import ScriptedTeacher, Teacher, TeacherPanel, WeightSchedule
 from sb3_lemur.recipes import CORE_RECIPES, Recipe
 from sb3_lemur.reward_learner import PreferenceRewardLearner
-from sb3_lemur.reward_source import RewardSource, fit_summary
+from sb3_lemur.reward_source import GroundTruthRewardSource, RewardSource, fit_summary
 from sb3_lemur.run_store import (
     ALIGNMENT_KEYS,
     BUFFER_FILE,
@@ -73,10 +73,11 @@ def build_teacher(config: TeacherConfig, seed: int, human: HumanConfig | None = 
     :param human: the run's ``human`` section (lease timeout of a human teacher)
     """
     if config.kind == "human":
-        return HumanTeacher(config.name, config.weights, lease_timeout_s=(human or HumanConfig()).lease_timeout_s)
+        person = HumanTeacher(config.name, config.weights, lease_timeout_s=(human or HumanConfig()).lease_timeout_s)
+        return cast(Teacher, person)  # its anchor is None until LEMUR gives it the simplex centre
     weights: Any = config.weights
     if config.schedule:
-        weights = WeightSchedule([(0, config.weights), *[(int(step), w) for step, w in config.schedule]])
+        weights = WeightSchedule([(0, weights), *[(int(step), w) for step, w in config.schedule]])
     teacher = ScriptedTeacher.from_preset(config.preset, config.name, weights, scale=config.scale, seed=seed)
     if config.eps is not None:
         teacher.eps = float(config.eps)
@@ -155,7 +156,6 @@ class LEMUR:
         self.run_dir = Path(run_dir)
         self.store = RunStore(self.run_dir)
         self.seed = seed
-        self.oracle = self.algo == "oracle"  # recorded in the state file (read by older versions)
         self.verbose = verbose
         self.log_formats = log_formats or (["stdout", "csv", "tensorboard"] if verbose else ["csv"])
         set_random_seed(seed)
@@ -180,6 +180,7 @@ class LEMUR:
         self.last_checkpoint_step = 0
         self.wall_time_s = 0.0
         self.last_alignment: dict[str, Any] | None = None
+        self.explorer: Any
         self.explorer, self.buffer = make_explorer(
             self.env,
             buffer_size=config.buffer_size,
@@ -207,7 +208,7 @@ class LEMUR:
         config, env_id = self.config, self.env_id
         native_dim = reward_space_of(self.eval_env).shape[0]
         humans = [tc.name for tc in config.teachers if tc.kind == "human"]
-        if humans and not (self.recipe.accepts_humans and type(self) is LEMUR):
+        if humans and not self.recipe.accepts_humans:
             raise ConfigError(
                 f"human teachers ({', '.join(humans)}) need --algo lemur: {self.algo} reads every teacher's ground truth "
                 "or pools their labels"
@@ -215,9 +216,9 @@ class LEMUR:
         for tc in config.teachers:
             if tc.kind == "human" and tc.weights is None:
                 tc.weights = [1.0 / native_dim] * native_dim  # a person's declared anchor: the simplex centre
-            if len(tc.weights) != native_dim:
+            if tc.weights is None or len(tc.weights) != native_dim:
                 raise ConfigError(
-                    f"teacher {tc.name!r} has {len(tc.weights)} weights but {env_id} has {native_dim} native objectives"
+                    f"teacher {tc.name!r} has {len(tc.weights or [])} weights but {env_id} has {native_dim} native objectives"
                 )
         check_episode_length(self.eval_env, config.segment_length, env_id)
         for i, teacher in enumerate(teachers or []):
@@ -358,7 +359,8 @@ class LEMUR:
         """The recipe's population, wired to this run's logs and buffer."""
         population = self.recipe.population(self)
         population.on_log = self._log_extras
-        self.buffer = population.storage  # the batched engine regroups it into one column per member
+        if getattr(population, "shared_buffer", True):
+            self.buffer = population.storage  # the batched engine regroups it into one column per member
         self.buffer.weight = None  # the explorer's 1-dim weight; members sample through their own views
         return population
 
@@ -407,6 +409,11 @@ class LEMUR:
 
     # ------------------------------------------------------------------ the parts' state, as attributes
     @property
+    def oracle(self) -> bool:
+        """Whether the run trains on the teachers' ground-truth utilities (the Oracle's reward source)."""
+        return isinstance(self.source, GroundTruthRewardSource)
+
+    @property
     def learner(self) -> PreferenceRewardLearner | None:
         """The preference learner of the reward source (None for the Oracle)."""
         return self.source.learner
@@ -418,7 +425,8 @@ class LEMUR:
 
     @reward.setter
     def reward(self, value: Any) -> None:
-        self.source.reward = value
+        # Only a source whose reward comes later (MORAL's frozen AIRL rewards) has a settable one.
+        self.source.reward = value  # type: ignore[misc]
 
     @property
     def last_fit(self) -> dict[str, dict[str, Any]]:
@@ -528,7 +536,8 @@ class LEMUR:
     # ------------------------------------------------------------------ human teachers
     def human_teachers(self) -> list[HumanTeacher]:
         """The run's human teachers (active or not)."""
-        return [t for t in self.all_teachers if isinstance(t, HumanTeacher)]
+        humans: list[HumanTeacher] = [t for t in self.all_teachers if isinstance(t, HumanTeacher)]  # type: ignore[misc]
+        return humans
 
     def start_labelling(self, host: str | None = None, port: int | None = None, quiet: bool = False) -> dict[str, str]:
         """Serve the labelling page of the human teachers (idempotent; :meth:`learn` calls it) and print their URLs.

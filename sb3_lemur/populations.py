@@ -111,7 +111,8 @@ def build_morld(lemur: Any, single: bool, kwargs: dict[str, Any] | None = None) 
     :param kwargs: the members' SB3 keyword arguments (default: :func:`member_kwargs`)
     """
     config, pop = lemur.config, lemur.config.population
-    population_class, env = MORLDPopulation, lemur.env
+    population_class: type[MORLDPopulation] = MORLDPopulation
+    env = lemur.env
     if pop.engine == "batched":
         # One env per member, seeded from the run seed (member i's env: seed + 1000 + i).
         population_class = BatchedMORLDPopulation

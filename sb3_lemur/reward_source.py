@@ -39,9 +39,12 @@ class RewardSource(Protocol):
     summaries of the latest fits, per model, for the logs.
     """
 
-    reward: Any
     learner: PreferenceRewardLearner | None
     last_fit: dict[str, dict[str, Any]]
+
+    @property
+    def reward(self) -> Any:
+        """The vector reward the members optimise (None until there is one)."""
 
     def objective_names(self, active: list[str]) -> list[str]:
         """Names of the reward's components, for log keys.
@@ -299,6 +302,8 @@ class GroundTruthRewardSource(QuietRewardSource):
     """
 
     def __init__(self, truth: np.ndarray | None):
+        if truth is None:
+            raise ValueError("the Oracle reads every teacher's ground-truth weights: use scripted teachers")
         super().__init__(GroundTruthTeacherReward(truth))
 
     def add_teacher(self, teacher: Teacher, truth: np.ndarray | None) -> None:

@@ -31,21 +31,6 @@ def check_weight(value: Sequence[float] | np.ndarray, expected_dim: int | None =
     return np.clip(weight, 0.0, None).astype(np.float32)
 
 
-def project_to_simplex(vector: np.ndarray) -> np.ndarray:
-    """Euclidean projection onto the probability simplex (Duchi et al., 2008).
-
-    :param vector: any real vector
-    :return: the closest point with non-negative entries summing to one
-    """
-    v = np.asarray(vector, dtype=np.float64)
-    u = np.sort(v)[::-1]
-    cumulative = np.cumsum(u) - 1.0
-    index = np.arange(1, len(v) + 1)
-    rho = np.nonzero(u - cumulative / index > 0)[0][-1]
-    theta = cumulative[rho] / (rho + 1)
-    return np.maximum(v - theta, 0.0)
-
-
 def scalarize(vector_rewards: th.Tensor, weight: th.Tensor, method: str = "ws", ideal: th.Tensor | None = None) -> th.Tensor:
     """Scalarise (B, m) vector rewards with an m-dim weight.
 

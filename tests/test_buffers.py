@@ -469,7 +469,7 @@ def test_vector_reward_model_as_the_buffer_reward(make_buffer, fill, monkeypatch
     direct = vector_reward(samples.observations, samples.actions, samples.next_observations)
     th.testing.assert_close(samples.rewards[:, 0], direct @ th.as_tensor(WEIGHT))
     with th.no_grad():
-        vector_reward.models[1].members[0][-1].bias.add_(1.0)  # an update...
+        vector_reward.models[1].heads[0][-1].bias.add_(1.0)  # an update...
     vector_reward.bump_version()  # ...announced
     updated = sample_with_seed(buffer, 32, 5)
     direct = vector_reward(updated.observations, updated.actions, updated.next_observations)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -84,7 +85,7 @@ def welfare_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
     """
     source = preference_source(WelfareRewardLearner, lemur, panel, ggf_weights=lemur.config.fpbrl.ggf_weights)
     lemur.return_estimate.reset(len(panel))
-    return WelfareRewardSource(source.learner, source.queries_per_session, source.total_queries, source.refit_labels)
+    return WelfareRewardSource(source._learner, source.queries_per_session, source.total_queries, source.refit_labels)
 
 
 def ggf_population(lemur: Any) -> Any:
@@ -260,13 +261,17 @@ class FPbRL(LEMUR):
             return None
         episodes = [episode for evaluation in population.evaluations for episode in evaluation.episodes]
         learned = [learned_rewards(self.reward, episode) for episode in episodes]
-        true = {name: [episode.native_rewards @ truth[j] for episode in episodes] for j, name in enumerate(self.active)}
+        true: dict[str, Sequence[np.ndarray]] = {
+            name: [episode.native_rewards @ truth[j] for episode in episodes] for j, name in enumerate(self.active)
+        }
         k = len(self.active)
         identity = tuple(range(k))
         orders = itertools.permutations(range(k)) if match_by_ground_truth and k <= MAX_MATCHED_TEACHERS else [identity]
         best: dict[str, Any] | None = None
         for order in orders:
-            predicted = {name: [values[:, order[j]] for values in learned] for j, name in enumerate(self.active)}
+            predicted: dict[str, Sequence[np.ndarray]] = {
+                name: [values[:, order[j]] for values in learned] for j, name in enumerate(self.active)
+            }
             result = reward_alignment(predicted, true, gamma=self.config.member.gamma, policy_ids=[0] * len(episodes))
             score = result["spearman"] if np.isfinite(result["spearman"]) else -np.inf
             if best is None or score > best["_score"]:

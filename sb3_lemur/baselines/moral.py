@@ -95,9 +95,10 @@ class MoralRewardSource(QuietRewardSource):
     :param datasets: teacher name -> its dataset
     """
 
-    def __init__(self, datasets: dict[str, PreferenceDataset]):
+    def __init__(self, datasets: dict[str, PreferenceDataset], obs_dim: int):
         super().__init__(None)
         self.datasets = datasets
+        self.obs_dim = obs_dim
 
     def queries_used(self, up_to_step: int | None = None) -> dict[str, int]:
         return {name: len(dataset) for name, dataset in self.datasets.items()}
@@ -119,7 +120,7 @@ def moral_source(lemur: Any, panel: TeacherPanel) -> MoralRewardSource:
             path_under(lemur.run_dir, "preferences", name), name, obs_dim, action_dim, lemur.config.segment_length
         )
         for name in panel.names
-    })  # fmt: skip
+    }, obs_dim)  # fmt: skip
 
 
 def moral_member_kwargs(config: Any, action_space: Any) -> dict[str, Any]:
@@ -208,7 +209,7 @@ class MORAL(LEMUR):
             raise ConfigError("MORAL's experts need each teacher's ground-truth weights: use scripted teachers")
         assert isinstance(self.source, MoralRewardSource)
         self.datasets = self.source.datasets
-        self.obs_dim = int(self.env.observation_space.shape[0])
+        self.obs_dim = self.source.obs_dim
         moral = config.moral
         self.posterior = BradleyTerryWeightPosterior.from_dirichlet(
             len(self.active), moral.posterior_particles, moral.bt_beta, seed=seed

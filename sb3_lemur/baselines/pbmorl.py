@@ -143,27 +143,45 @@ class PbMORLNaiveLearner(PooledRewardLearner):
         return {POOLED: result}
 
 
-def native_objective_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
-    """PbMORL's reward source: a d-dim reward over native objectives (pooled model for ``pbmorl_naive``, one model per
-    teacher averaged for ``pbmorl_utilitarian``).
+def _check_weight_conditioned(config: Any) -> None:
+    if config.reward_model.kind != "weight_conditioned":
+        raise ValueError("PbMORL's reward model is weight-conditioned: set reward_model.kind: weight_conditioned")
+
+
+def pooled_native_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
+    """PbMORL-naive's reward source: one weight-conditioned model over native objectives on every teacher's labels,
+    conditioned at relabelling time on the mean of the teachers' anchors.
 
     :param lemur: the run
     :param panel: the teachers active at step 0
     """
-    config = lemur.config
-    if config.reward_model.kind != "weight_conditioned":
-        raise ValueError("PbMORL's reward model is weight-conditioned: set reward_model.kind: weight_conditioned")
-    if lemur.algo == "pbmorl_naive":
-        anchor = np.mean([t.weights for t in config.teachers], axis=0)
-        source = preference_source(PbMORLNaiveLearner, lemur, panel, pooled_anchor=anchor)
-    else:
-        source = preference_source(PbMORLUtilitarianLearner, lemur, panel)
-    return NativeObjectiveSource(source.learner, source.queries_per_session, source.total_queries, source.refit_labels)
+    _check_weight_conditioned(lemur.config)
+    anchor = np.mean([t.weights for t in lemur.config.teachers], axis=0)
+    return NativeObjectiveSource.wrap(preference_source(PbMORLNaiveLearner, lemur, panel, pooled_anchor=anchor))
+
+
+def per_teacher_native_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
+    """PbMORL-utilitarian's reward source: one weight-conditioned model per teacher, averaged over native objectives.
+
+    :param lemur: the run
+    :param panel: the teachers active at step 0
+    """
+    _check_weight_conditioned(lemur.config)
+    return NativeObjectiveSource.wrap(preference_source(PbMORLUtilitarianLearner, lemur, panel))
 
 
 class NativeObjectiveSource(PreferenceRewardSource):
     """A preference reward source whose reward is over the d native objectives: a teacher's learned utility is its
     anchor applied to the learned objectives."""
+
+    @classmethod
+    def wrap(cls, source: PreferenceRewardSource) -> NativeObjectiveSource:
+        """The same learner and budget as ``source``, read over native objectives.
+
+        :param source: a preference reward source
+        """
+        assert source.learner is not None
+        return cls(source.learner, source.queries_per_session, source.total_queries, source.refit_labels)
 
     def objective_names(self, active: list[str]) -> list[str]:
         return [f"obj{i}" for i in range(self.reward.reward_dim)]  # short: SB3's stdout logger truncates keys
@@ -194,8 +212,8 @@ def native_objective_population(lemur: Any) -> Any:
 
 # Its reward models have no absorbing state: segments are never padded.
 RECIPES = {
-    name: Recipe(name, native_objective_source, native_objective_population, section="envelope", pads_terminations=False)
-    for name in VARIANTS
+    name: Recipe(name, source, native_objective_population, section="envelope", pads_terminations=False)
+    for name, source in (("pbmorl_naive", pooled_native_source), ("pbmorl_utilitarian", per_teacher_native_source))
 }
 
 
@@ -211,8 +229,20 @@ class PbMORL(LEMUR):
 
     RECIPES = RECIPES
 
-    def __init__(self, *args: Any, algo: str = "pbmorl_naive", **kwargs: Any):
-        super().__init__(*args, algo=algo, **kwargs)
+    def __init__(
+        self,
+        env_id: str,
+        config: Any,
+        run_dir: Any,
+        seed: int = 0,
+        oracle: bool = False,
+        teachers: Any = None,
+        log_formats: list[str] | None = None,
+        verbose: int = 1,
+        algo: str = "pbmorl_naive",
+        recipe: Any = None,
+    ):
+        super().__init__(env_id, config, run_dir, seed, oracle, teachers, log_formats, verbose, algo, recipe)
 
 
 __all__ = [

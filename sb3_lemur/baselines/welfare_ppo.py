@@ -22,11 +22,12 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
+from sb3_lemur.atomic_io import torch_save_atomically, write_atomically
 from sb3_lemur.baselines.ggf import RunningReturnEstimate
 from sb3_lemur.baselines.settings import PPOConfig
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.morld.archive import ParetoArchive
-from sb3_lemur.morld.population import MORLDPopulation
+from sb3_lemur.morld.front import FrontReporter, PopulationBase
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.scalarization import check_weight
 
@@ -157,10 +158,10 @@ def ppo_batch_size(config: PPOConfig, n_envs: int) -> int:
     return batch_size
 
 
-class WelfarePPOPopulation(MORLDPopulation):
-    """A population of one SB3 PPO member on ``lambda . r_hat`` (FPbRL on continuous actions), with
-    :class:`MORLDPopulation`'s public surface: ``weights`` is (1, K), lambda; evaluation, reports, logs, saving and
-    checkpoints are MORLDPopulation's (no PSA, no transfer: there is one member).
+class WelfarePPOPopulation(PopulationBase):
+    """A population of one SB3 PPO member on ``lambda . r_hat`` (FPbRL on continuous actions): ``weights`` is (1, K),
+    lambda; evaluation, reports and logs are the shared :class:`~sb3_lemur.morld.front.FrontReporter`'s, checkpoints
+    have :class:`~sb3_lemur.morld.population.MORLDPopulation`'s files (no PSA, no transfer: there is one member).
 
     Each turn runs PPO for at least ``steps`` env steps; PPO collects whole rollouts, so a turn may overshoot by up to
     ``n_steps * n_envs - 1`` steps (and so may the MORL stage's budget).
@@ -208,37 +209,12 @@ class WelfarePPOPopulation(MORLDPopulation):
         log_formats: list[str] | None = None,
         verbose: int = 0,
     ):
-        if exchange_every < 1:
-            raise ValueError(f"exchange_every must be >= 1, got {exchange_every}")
-        self.env = env
-        self.eval_env = eval_env
-        self.reward_function = reward_function
-        self.m = reward_function.reward_dim
-        self.pop_size = 1
-        self.exchange_every = exchange_every
-        self.update_passes = 0
-        self.neighborhood_size = 1
-        self.weight_adaptation = None
-        self.delta = 0.0
-        self.transfer = False
-        self.shared_buffer = True
-        self.eval_episodes = eval_episodes
-        self.gamma = gamma
-        self._set_reporting(teacher_weights, teacher_names, ref_point, objective_names)
-        self.weight_init = "mean"
-        self.seed = seed
-        self.verbose = verbose
-        self.num_timesteps = 0
-        self.current_member = 0
-        self.iteration = 0
-        self.learning_starts = 0
-        self.archive = ParetoArchive()
-        self.on_log = None
-        self.evaluations = []
-        self.timings = {"train_seconds": 0.0, "eval_seconds": 0.0}
-        self.log_dir = None if log_dir is None else Path(log_dir)
-        self.log_formats = log_formats or (["stdout"] if verbose else [])
-        self.logger = self._make_logger(None)
+        m = reward_function.reward_dim
+        front = FrontReporter(
+            m, eval_env, eval_episodes, gamma, seed, teacher_weights, teacher_names, ref_point, objective_names,
+            log_dir, log_formats, verbose,
+        )  # fmt: skip
+        super().__init__(env, reward_function, front, 1, exchange_every, seed, verbose)
         self.storages = [storage]
         storage.set_reward_function(reward_function)
         self.estimate = estimate
@@ -300,6 +276,26 @@ class WelfarePPOPopulation(MORLDPopulation):
         return self._single_learner_turn(self.members[0], steps, CallbackList(callbacks))
 
     # ------------------------------------------------------------------ persistence
+    def save(self, directory: str | os.PathLike) -> None:
+        """Write the PPO member as an SB3 zip (``member_0.zip``), ``population.json`` and ``archive.pt`` (the files of
+        a MORL/D population of one).
+
+        :param directory: target folder
+        """
+        path = Path(directory)
+        path.mkdir(parents=True, exist_ok=True)
+        self.members[0].save(path / "member_0.zip")
+        state = {
+            "num_timesteps": self.num_timesteps,
+            "current_member": self.current_member,
+            "iteration": self.iteration,
+            "weights": self.weights.tolist(),
+            "member_timesteps": [int(self.members[0].num_timesteps)],
+            "copied_size": 0,
+        }
+        write_atomically(path / "population.json", json.dumps(state, indent=2))
+        torch_save_atomically(self.archive.entries, path / "archive.pt")
+
     def load_members(self, directory: str | os.PathLike) -> None:
         """Restore what :meth:`save` wrote: the PPO member (on the wrapper), counters, lambda, archive.
 

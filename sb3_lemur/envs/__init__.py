@@ -27,7 +27,7 @@ if MO_METAWORLD_DRAWER_CLOSE_ID not in gym.registry:
     # A string entry point, so that metaworld is imported only when the env is made.
     gym.register(
         id=MO_METAWORLD_DRAWER_CLOSE_ID,
-        entry_point="wrappers.metaworld:make_mo_metaworld",
+        entry_point="sb3_lemur.envs.metaworld:make_mo_metaworld",
         max_episode_steps=500,
         kwargs={"task": "drawer-close-v3", "max_episode_steps": 500},
     )

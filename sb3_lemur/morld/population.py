@@ -5,27 +5,22 @@ from __future__ import annotations
 import copy
 import json
 import os
-import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch as th
-from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_lemur.atomic_io import torch_save_atomically, write_atomically
 from sb3_lemur.buffers import RelabelingReplayBuffer
-from sb3_lemur.csv_logging import ResumableCSVOutputFormat
-from sb3_lemur.metrics.front import non_dominated_mask
 from sb3_lemur.morld.archive import ParetoArchive
-from sb3_lemur.morld.evaluation import MemberEvaluation, evaluate_member, front_metrics
+from sb3_lemur.morld.front import FrontReporter, PopulationBase, PopulationProgress
 from sb3_lemur.morld.members import learner_state, load_learner_state, make_member
 from sb3_lemur.morld.weights import initial_weights, neighborhoods, psa_weight
 from sb3_lemur.reward_models.base import TransitionReward
@@ -34,22 +29,10 @@ from sb3_lemur.scalarization import check_weight
 WEIGHT_ADAPTATIONS = ("psa", None)
 
 
-class PopulationProgress(BaseCallback):
-    """Advances one progress bar over the whole population's environment steps."""
-
-    def __init__(self, bar: Any) -> None:
-        super().__init__()
-        self.bar = bar
-
-    def _on_step(self) -> bool:
-        self.bar.update(self.training_env.num_envs)
-        return True
-
-
 TRANSFER_RULES = ("morld", "dominated_full_state")
 
 
-class MORLDPopulation:
+class MORLDPopulation(PopulationBase):
     """MORL/D (Felten et al., 2024) on Stable-Baselines3: a population of SAC members, one per scalarisation weight.
 
     Members are genuine SB3 algorithms (``SAC`` for Box actions, :class:`SACDiscrete` for Discrete ones) whose
@@ -131,46 +114,26 @@ class MORLDPopulation:
         log_formats: list[str] | None = None,
         verbose: int = 0,
     ):
-        if pop_size < 1:
-            raise ValueError(f"pop_size must be >= 1, got {pop_size}")
         if weight_adaptation not in WEIGHT_ADAPTATIONS:
             raise ValueError(f"weight_adaptation {weight_adaptation!r} is unknown: use 'psa' or None")
-        if exchange_every < 1:
-            raise ValueError(f"exchange_every must be >= 1, got {exchange_every}")
-        self.env = env
-        self.eval_env = eval_env
-        self.reward_function = reward_function
-        self.m = reward_function.reward_dim
-        self.pop_size = pop_size
-        self.exchange_every = exchange_every
+        if transfer_rule not in TRANSFER_RULES:
+            raise ValueError(f"transfer_rule {transfer_rule!r} is unknown: use one of {', '.join(TRANSFER_RULES)}")
+        if weight_init not in ("spread", "mean"):
+            raise ValueError(f"weight_init {weight_init!r} is unknown: use 'spread' or 'mean'")
+        front = FrontReporter(
+            reward_function.reward_dim, eval_env, eval_episodes, gamma, seed, teacher_weights, teacher_names, ref_point,
+            objective_names, log_dir, log_formats, verbose,
+        )  # fmt: skip
+        super().__init__(env, reward_function, front, pop_size, exchange_every, seed, verbose)
         self.update_passes = update_passes
         self.neighborhood_size = neighborhood_size
         self.weight_adaptation = weight_adaptation
         self.delta = delta
         self.transfer = transfer
-        if transfer_rule not in TRANSFER_RULES:
-            raise ValueError(f"transfer_rule {transfer_rule!r} is unknown: use one of {', '.join(TRANSFER_RULES)}")
         self.transfer_rule = transfer_rule
         self.shared_buffer = shared_buffer
-        self.eval_episodes = eval_episodes
-        self.gamma = gamma
-        self._set_reporting(teacher_weights, teacher_names, ref_point, objective_names)
-        if weight_init not in ("spread", "mean"):
-            raise ValueError(f"weight_init {weight_init!r} is unknown: use 'spread' or 'mean'")
         self.weight_init = weight_init
-        self.seed = seed
-        self.verbose = verbose
-        self.num_timesteps = 0
-        self.current_member = 0
-        self.iteration = 0
-        self.archive = ParetoArchive()
-        self.on_log: Callable[[Logger], None] | None = None  # adds keys to each evaluation's log record
-        self.evaluations: list[MemberEvaluation] = []
-        self.timings = {"train_seconds": 0.0, "eval_seconds": 0.0}
         self.weights = self._initial_weights()
-        self.log_dir = None if log_dir is None else Path(log_dir)
-        self.log_formats = log_formats or (["stdout"] if verbose else [])
-        self.logger = self._make_logger(None)
 
         if storage is None:
             storage = RelabelingReplayBuffer(
@@ -188,7 +151,7 @@ class MORLDPopulation:
         self.learning_starts = int(kwargs.pop("learning_starts", 0))
         if kwargs.get("vector_critic"):
             kwargs["reward_dim"] = self.m
-        self.members: list[BaseAlgorithm] = []
+        self.members: list[OffPolicyAlgorithm] = []
         for index in range(pop_size):
             member = make_member(
                 env, buffer_size=1, seed=seed + index, verbose=0, learning_starts=self.learning_starts, **kwargs
@@ -198,34 +161,6 @@ class MORLDPopulation:
             self.members.append(member)
 
     # ------------------------------------------------------------------ structure
-    def _set_reporting(
-        self,
-        teacher_weights: np.ndarray | None,
-        teacher_names: list[str] | None,
-        ref_point: np.ndarray | None,
-        objective_names: list[str] | None,
-    ) -> None:
-        """What evaluation reports: ground-truth teacher weights and names, objective names, reference point (checked).
-
-        :param teacher_weights: (m_teachers, d) or None
-        :param teacher_names: one per teacher (default "0", "1", ...)
-        :param ref_point: one entry per teacher, or None
-        :param objective_names: one per learned reward component (default: the teacher names when they match)
-        """
-        self.teacher_weights = None if teacher_weights is None else np.asarray(teacher_weights, dtype=np.float32)
-        n_teachers = self.m if self.teacher_weights is None else len(self.teacher_weights)
-        self.teacher_names = teacher_names or [str(j) for j in range(n_teachers)]
-        if len(self.teacher_names) != n_teachers:
-            raise ValueError(f"{len(self.teacher_names)} teacher names for {n_teachers} teachers: give one name per teacher")
-        self.objective_names = objective_names or (
-            self.teacher_names if n_teachers == self.m else [str(j) for j in range(self.m)]
-        )
-        if len(self.objective_names) != self.m:
-            raise ValueError(f"{len(self.objective_names)} objective names for a {self.m}-dim reward: give one per component")
-        self.ref_point = None if ref_point is None else np.asarray(ref_point, dtype=np.float64)
-        if self.ref_point is not None and len(self.ref_point) != n_teachers:
-            raise ValueError(f"ref_point has {len(self.ref_point)} entries, expected {n_teachers} (one per teacher)")
-
     def _initial_weights(self) -> np.ndarray:
         if self.weight_init == "mean":
             return np.full((self.pop_size, self.m), 1.0 / self.m, dtype=np.float32)
@@ -236,26 +171,9 @@ class MORLDPopulation:
         clone.set_reward_function(self.reward_function)
         return clone
 
-    def _make_logger(self, name: str | None) -> Logger:
-        if self.log_dir is None:
-            formats = [HumanOutputFormat(sys.stdout)] if self.verbose and name is None else []
-            return Logger(folder=None, output_formats=formats)  # type: ignore[arg-type]
-        folder = self.log_dir if name is None else self.log_dir / name
-        formats = self.log_formats if name is None else [f for f in self.log_formats if f != "stdout"]
-        logger = configure(str(folder), [f for f in formats if f != "csv"])
-        if "csv" in formats:
-            # SB3's CSV writer truncates progress.csv; a resumed run must keep the rows written before the crash.
-            logger.output_formats.append(ResumableCSVOutputFormat(folder / "progress.csv"))
-        return logger
-
     def storage_of(self, index: int) -> RelabelingReplayBuffer:
         """The buffer storage member ``index`` samples from."""
         return self.storages[0] if self.shared_buffer else self.storages[index]
-
-    @property
-    def storage(self) -> RelabelingReplayBuffer:
-        """The shared storage (the first one without sharing)."""
-        return self.storages[0]
 
     def collected_store(self) -> Any:
         """What queries are cut from: the shared storage, or without sharing the pre-training data once plus what each
@@ -269,11 +187,6 @@ class MORLDPopulation:
         parts = [(source, chronological_positions(source)[: self.copied_size])]
         parts += [(storage, added_positions(storage, self.copied_size)) for storage in self.storages]
         return UnionEpisodeStore(parts)
-
-    def relabel_all(self) -> None:
-        """Recompute every storage's stale reward cache now (each member's own, without sharing)."""
-        for storage in self.storages:
-            storage.relabel_all()
 
     def set_weight(self, index: int, weight: np.ndarray) -> None:
         """Give member ``index`` a new weight (its buffer view's weight too; no cache is invalidated).
@@ -307,30 +220,6 @@ class MORLDPopulation:
         self.archive = ParetoArchive()
 
     # ------------------------------------------------------------------ training
-    def learn(self, total_timesteps: int, callback: BaseCallback | None = None, progress_bar: bool = False) -> MORLDPopulation:
-        """Train for ``total_timesteps`` more environment steps (over all members).
-
-        :param total_timesteps: environment steps to add
-        :param callback: SB3 callback passed to every member's ``learn``
-        :param progress_bar: show one progress bar for the population (tqdm / rich)
-        """
-        target = self.num_timesteps + int(total_timesteps)
-        bar = None
-        callbacks: list[BaseCallback] = [] if callback is None else [callback]
-        if progress_bar:
-            from tqdm.rich import tqdm
-
-            bar = tqdm(total=int(total_timesteps), desc="MORL/D")
-            callbacks.append(PopulationProgress(bar))
-        try:
-            while self.num_timesteps < target:
-                if not self.train_turn(min(self.exchange_every, target - self.num_timesteps), CallbackList(callbacks)):
-                    break
-        finally:
-            if bar is not None:
-                bar.close()
-        return self
-
     def train_turn(self, steps: int, callback: BaseCallback | None = None) -> bool:
         """One MORL/D iteration: the selected member trains, the others update, then evaluate, transfer and adapt.
 
@@ -342,7 +231,7 @@ class MORLDPopulation:
         start = time.perf_counter()
         collected = self._collect_and_train(index, steps, callback)
         self.num_timesteps += collected
-        self.timings["train_seconds"] += time.perf_counter() - start
+        self.train_seconds += time.perf_counter() - start
         self.evaluate()
         if self.transfer:
             self.transfer_weights(index)
@@ -376,61 +265,13 @@ class MORLDPopulation:
                 other.train(gradient_steps=self.update_passes, batch_size=other.batch_size)  # type: ignore[attr-defined]
         return member.num_timesteps - before
 
-    def _single_learner_turn(self, learner: BaseAlgorithm, steps: int, callback: BaseCallback | None = None) -> bool:
-        """A turn of a population that is one learner (Envelope's network, FPbRL's PPO): it collects and trains for
-        ``steps`` env steps, then the members are evaluated and the record logged.
-
-        :param learner: the SB3 algorithm
-        :param steps: env steps
-        :param callback: SB3 callback for its ``learn``
-        :return: False if a callback asked to stop
-        """
-        start = time.perf_counter()
-        before = learner.num_timesteps
-        learner.learn(steps, callback=callback, reset_num_timesteps=False, progress_bar=False)
-        collected = learner.num_timesteps - before
-        self.num_timesteps += collected
-        self.timings["train_seconds"] += time.perf_counter() - start
-        self.evaluate()
-        self.iteration += 1
-        self.log()
-        return collected >= steps
-
-    def evaluate(self) -> list[MemberEvaluation]:
-        """Evaluate every member; offer each to the Pareto archive (on discounted learned returns, as MORL/D)."""
-        start = time.perf_counter()
-        self.evaluations = [
-            evaluate_member(
-                member, self.eval_env, self.reward_function, self.eval_episodes, self.gamma, self.teacher_weights,
-                self.weights[i], seed=self.seed + 10_000 + self.iteration,
-            )
-            for i, member in enumerate(self.members)
-        ]  # fmt: skip
-        for i, (member, evaluation) in enumerate(zip(self.members, self.evaluations)):
-            self.archive.add(
-                evaluation.learned_discounted, member.policy, self.weights[i], i, self.num_timesteps, evaluation.episodes
-            )
-        self.timings["eval_seconds"] += time.perf_counter() - start
-        return self.evaluations
-
-    def learned_front(self) -> np.ndarray:
-        """(N, m) members' discounted learned returns at the last evaluation."""
-        return np.stack([e.learned_discounted for e in self.evaluations])
-
     def refresh_archive(self) -> int:
         """Rescore the Pareto archive under the current vector reward (call it after every reward-model update), so
         that PSA compares members with archived policies under the same rewards.
 
         :return: the entries kept
         """
-        from sb3_lemur.metrics.front import discounted_return
-        from sb3_lemur.morld.evaluation import learned_rewards
-
-        def score(entry: Any) -> np.ndarray:
-            rewards = [learned_rewards(self.reward_function, episode, entry.weight) for episode in entry.episodes]
-            return np.mean([discounted_return(r, self.gamma) for r in rewards], axis=0)
-
-        return self.archive.rescore(score)
+        return self.front.refresh_archive(self.reward_function)
 
     def rewards_updated(self, relabel_all: bool) -> None:
         """The reward models were refitted: PSA's archive is rescored under the new rewards (so it compares members with
@@ -494,50 +335,6 @@ class MORLDPopulation:
         for index, evaluation in enumerate(self.evaluations):
             self.set_weight(index, psa_weight(self.weights[index], evaluation.learned_discounted, archive_points, self.delta))
 
-    # ------------------------------------------------------------------ reporting
-    def report(self) -> dict[str, Any]:
-        """The last evaluation as plain numbers: ground-truth front and its metrics (when teacher weights are known)."""
-        out: dict[str, Any] = {"env_steps": self.num_timesteps, "weights": self.weights.tolist()}
-        if not self.evaluations:
-            return out
-        out["learned_front"] = self.learned_front().tolist()
-        if self.teacher_weights is not None:
-            front = np.stack([e.teacher_return for e in self.evaluations])  # type: ignore[misc]
-            discounted = np.stack([e.teacher_discounted for e in self.evaluations])  # type: ignore[misc]
-            out["front"] = front.tolist()
-            out["front_discounted"] = discounted.tolist()
-            out.update(front_metrics(front, self.ref_point))
-            if self.ref_point is not None:
-                out["hypervolume_discounted"] = front_metrics(discounted, self.ref_point)["hypervolume"]
-            out["non_dominated"] = non_dominated_mask(front).tolist()
-        rates = [e.success_rate for e in self.evaluations if e.success_rate is not None]
-        if rates:
-            out["success_rate"] = float(np.mean(rates))
-        return out
-
-    def log(self) -> None:
-        """Record the last evaluation through the SB3 logger and dump it."""
-        logger = self.logger
-        logger.record("population/env_steps", self.num_timesteps)
-        logger.record("population/iteration", self.iteration)
-        logger.record("population/archive_size", len(self.archive))
-        for i, evaluation in enumerate(self.evaluations):
-            for j, name in enumerate(self.objective_names):
-                logger.record(f"eval/member_{i}/learned_return_{name}", float(evaluation.learned_return[j]))
-                logger.record(f"eval/member_{i}/weight_{name}", float(self.weights[i, j]))
-        report = self.report()
-        if "front" in report:
-            front = np.asarray(report["front"])
-            for j, name in enumerate(self.teacher_names):
-                logger.record(f"validation/gt_teacher_{name}_return", float(front[:, j].max()))
-                logger.record(f"validation/gt_teacher_{name}_return_mean", float(front[:, j].mean()))
-            for key in ("hypervolume", "hypervolume_discounted", "sparsity", "eum", "cardinality", "success_rate"):
-                if key in report:
-                    logger.record(f"validation/{key}", report[key])
-        if self.on_log is not None:
-            self.on_log(logger)
-        logger.dump(self.num_timesteps)
-
     # ------------------------------------------------------------------ persistence
     def save(self, directory: str | os.PathLike) -> None:
         """Write the members as SB3 zips (``member_<i>.zip``, no buffer) and ``population.json`` / ``archive.pt``.
@@ -556,10 +353,10 @@ class MORLDPopulation:
             "iteration": self.iteration,
             "weights": self.weights.tolist(),
             "member_timesteps": [int(m.num_timesteps) for m in self.members],
-            "copied_size": getattr(self, "copied_size", 0),
+            "copied_size": self.copied_size,
         }
         write_atomically(path / "population.json", json.dumps(state, indent=2))
-        if not getattr(self, "shared_buffer", True):  # the members' own storages (the shared one is saved by its owner)
+        if not self.shared_buffer:  # the members' own storages (the shared one is saved by its owner)
             for index, storage in enumerate(self.storages):
                 save_to_pkl(path / f"storage_{index}.pkl", storage)
         torch_save_atomically(self.archive.entries, path / "archive.pt")
@@ -571,9 +368,9 @@ class MORLDPopulation:
         """
         path = Path(directory)
         state = json.loads((path / "population.json").read_text())
-        self.copied_size = int(state.get("copied_size", getattr(self, "copied_size", 0)))
+        self.copied_size = int(state.get("copied_size", self.copied_size))
         saved = all((path / f"storage_{i}.pkl").exists() for i in range(self.pop_size))
-        if not getattr(self, "shared_buffer", True) and saved:
+        if not self.shared_buffer and saved:
             for index in range(self.pop_size):
                 storage: RelabelingReplayBuffer = load_from_pkl(path / f"storage_{index}.pkl")
                 storage.device = self.storages[index].device
@@ -593,3 +390,6 @@ class MORLDPopulation:
             self.set_weight(index, np.asarray(weight))
         if (path / "archive.pt").exists():
             self.archive.entries = th.load(path / "archive.pt", weights_only=False)
+
+
+__all__ = ["TRANSFER_RULES", "WEIGHT_ADAPTATIONS", "MORLDPopulation", "PopulationProgress"]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -170,11 +172,18 @@ class TeacherRewardModel(StandardizedTransitionInputs):
         if self.config.absorbing:
             self.absorbing_embedding = nn.Parameter(th.zeros(features))
         if self.config.kind == "weight_conditioned":
-            self.members = nn.ModuleList([build_mlp(features + self.native_dim, self.config.hidden_sizes, self.native_dim)])
+            self.heads = nn.ModuleList([build_mlp(features + self.native_dim, self.config.hidden_sizes, self.native_dim)])
         else:
-            self.members = nn.ModuleList(
+            self.heads = nn.ModuleList(
                 [build_mlp(features, self.config.hidden_sizes, 1) for _ in range(self.config.ensemble_size)]
             )
+
+    def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str, *args: Any, **kwargs: Any) -> None:
+        # Models saved before the heads were named so (ensemble heads were ``members``) load as they are.
+        old = prefix + "members."
+        for key in [k for k in state_dict if k.startswith(old)]:
+            state_dict[prefix + "heads." + key[len(old) :]] = state_dict.pop(key)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     @classmethod
     def from_spaces(
@@ -238,7 +247,7 @@ class TeacherRewardModel(StandardizedTransitionInputs):
 
     def _utilities(self, x: th.Tensor, conditioning: th.Tensor | None, projection: th.Tensor | None) -> th.Tensor:
         if not self.is_weight_conditioned:
-            return th.stack([member(x).squeeze(-1) for member in self.members])
+            return th.stack([head(x).squeeze(-1) for head in self.heads])
         if projection is None:
             return (self._objectives(x, conditioning) @ self.anchor).unsqueeze(0)
         return (self._objectives(x, conditioning) * projection.to(x.dtype)).sum(-1).unsqueeze(0)
@@ -261,7 +270,7 @@ class TeacherRewardModel(StandardizedTransitionInputs):
     def _objectives(self, x: th.Tensor, conditioning: th.Tensor | None) -> th.Tensor:
         w = self.anchor if conditioning is None else conditioning
         w = th.broadcast_to(w.to(x.dtype), (*x.shape[:-1], self.native_dim))
-        return self.members[0](th.cat([x, w], dim=-1))
+        return self.heads[0](th.cat([x, w], dim=-1))
 
     def forward(
         self,
@@ -326,7 +335,7 @@ class TeacherRewardModel(StandardizedTransitionInputs):
     ) -> th.Tensor:
         """P[second preferred] under each source of model uncertainty: (K, B).
 
-        For the ensemble, K is its members; for the weight-conditioned model, K conditionings drawn from
+        For the ensemble, K is its heads; for the weight-conditioned model, K conditionings drawn from
         Dirichlet(kappa * anchor) (one shared draw per row, so the spread measures how much the preference depends on
         the weight neighbourhood the model was trained on).
 

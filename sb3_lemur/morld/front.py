@@ -1,0 +1,390 @@
+"""The front reporter every population composes (Algorithm 1's evaluation): evaluate the members, offer them to the
+Pareto archive, report the ground-truth front and its metrics, log it; and :class:`PopulationBase`, the counters and
+the reporter that MORL/D, Envelope and PPO populations share.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_lemur.buffers import RelabelingReplayBuffer
+from sb3_lemur.csv_logging import ResumableCSVOutputFormat
+from sb3_lemur.metrics.front import discounted_return, non_dominated_mask
+from sb3_lemur.morld.archive import ParetoArchive
+from sb3_lemur.morld.evaluation import MemberEvaluation, evaluate_member, front_metrics, learned_rewards
+from sb3_lemur.reward_models.base import TransitionReward
+
+REPORTED_KEYS = ("hypervolume", "hypervolume_discounted", "sparsity", "eum", "cardinality", "success_rate")
+
+
+class PopulationProgress(BaseCallback):
+    """Advances one progress bar over the whole population's environment steps."""
+
+    def __init__(self, bar: Any) -> None:
+        super().__init__()
+        self.bar = bar
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        return True
+
+
+class FrontReporter:
+    """Evaluates a population's members, keeps the Pareto archive of evaluated policies, reports and logs the front.
+
+    The archive is offered discounted *learned* returns (what MORL/D decides on); ground-truth teacher utilities
+    (``teacher_weights``) are computed for reporting only.
+
+    :param m: dimension of the reward the members optimise
+    :param eval_env: a separate, non-vectorised MO env for evaluation (vector rewards)
+    :param eval_episodes: deterministic episodes per member evaluation
+    :param gamma: discount of the discounted figures
+    :param seed: run seed (evaluation episodes are seeded from it and the iteration)
+    :param teacher_weights: (m_teachers, d) ground-truth teacher weights, for reporting only
+    :param teacher_names: one per teacher (default "0", "1", ...)
+    :param ref_point: hypervolume reference point of the ground-truth teacher returns (one entry per teacher)
+    :param objective_names: names of the m reward components (default: the teacher names when they match)
+    :param log_dir: folder of the SB3 loggers; None logs to stdout only if verbose
+    :param log_formats: SB3 logger formats
+    :param verbose: 0 or 1
+    """
+
+    def __init__(
+        self,
+        m: int,
+        eval_env: gym.Env,
+        eval_episodes: int = 1,
+        gamma: float = 0.99,
+        seed: int = 0,
+        teacher_weights: np.ndarray | None = None,
+        teacher_names: list[str] | None = None,
+        ref_point: Sequence[float] | np.ndarray | None = None,
+        objective_names: list[str] | None = None,
+        log_dir: str | os.PathLike | None = None,
+        log_formats: list[str] | None = None,
+        verbose: int = 0,
+    ):
+        self.eval_env = eval_env
+        self.eval_episodes = eval_episodes
+        self.gamma = gamma
+        self.seed = seed
+        self.verbose = verbose
+        self.set_reporting(m, teacher_weights, teacher_names, ref_point, objective_names)
+        self.archive = ParetoArchive()
+        self.evaluations: list[MemberEvaluation] = []
+        self.on_log: Callable[[Logger], None] | None = None  # adds keys to each evaluation's log record
+        self.eval_seconds = 0.0
+        self.log_dir = None if log_dir is None else Path(log_dir)
+        self.log_formats = log_formats or (["stdout"] if verbose else [])
+        self.logger = self.make_logger(None)
+
+    def set_reporting(
+        self,
+        m: int,
+        teacher_weights: np.ndarray | None,
+        teacher_names: list[str] | None,
+        ref_point: Sequence[float] | np.ndarray | None,
+        objective_names: list[str] | None,
+    ) -> None:
+        """What evaluation reports: ground-truth teacher weights and names, objective names, reference point (checked).
+
+        :param m: dimension of the reward
+        :param teacher_weights: (m_teachers, d) or None
+        :param teacher_names: one per teacher (default "0", "1", ...)
+        :param ref_point: one entry per teacher, or None
+        :param objective_names: one per reward component (default: the teacher names when they match)
+        """
+        self.teacher_weights = None if teacher_weights is None else np.asarray(teacher_weights, dtype=np.float32)
+        n_teachers = m if self.teacher_weights is None else len(self.teacher_weights)
+        self.teacher_names = teacher_names or [str(j) for j in range(n_teachers)]
+        if len(self.teacher_names) != n_teachers:
+            raise ValueError(f"{len(self.teacher_names)} teacher names for {n_teachers} teachers: give one name per teacher")
+        self.objective_names = objective_names or (self.teacher_names if n_teachers == m else [str(j) for j in range(m)])
+        if len(self.objective_names) != m:
+            raise ValueError(f"{len(self.objective_names)} objective names for a {m}-dim reward: give one per component")
+        self.ref_point = None if ref_point is None else np.asarray(ref_point, dtype=np.float64)
+        if self.ref_point is not None and len(self.ref_point) != n_teachers:
+            raise ValueError(f"ref_point has {len(self.ref_point)} entries, expected {n_teachers} (one per teacher)")
+
+    def make_logger(self, name: str | None) -> Logger:
+        """An SB3 logger: the population's (``name`` None, ``log_dir/progress.csv``) or a member's (``log_dir/name``).
+
+        :param name: the sub-folder, or None
+        """
+        if self.log_dir is None:
+            outputs: list[Any] = [HumanOutputFormat(sys.stdout)] if self.verbose and name is None else []
+            return Logger(folder=None, output_formats=outputs)  # type: ignore[arg-type]
+        folder = self.log_dir if name is None else self.log_dir / name
+        formats = self.log_formats if name is None else [f for f in self.log_formats if f != "stdout"]
+        logger = configure(str(folder), [f for f in formats if f != "csv"])
+        if "csv" in formats:
+            # SB3's CSV writer truncates progress.csv; a resumed run must keep the rows written before the crash.
+            logger.output_formats.append(ResumableCSVOutputFormat(folder / "progress.csv"))
+        return logger
+
+    def evaluate(
+        self, members: Sequence[Any], weights: np.ndarray, reward_function: TransitionReward, num_timesteps: int,
+        iteration: int,
+    ) -> list[MemberEvaluation]:  # fmt: skip
+        """Evaluate every member; offer each to the Pareto archive (on discounted learned returns, as MORL/D).
+
+        :param members: the members (anything with ``predict`` and ``policy``)
+        :param weights: (N, m) their weights
+        :param reward_function: the reward they optimise
+        :param num_timesteps: the population's env steps (archived with each entry)
+        :param iteration: the population's iteration (seeds the episodes)
+        """
+        start = time.perf_counter()
+        self.evaluations = [
+            evaluate_member(
+                member, self.eval_env, reward_function, self.eval_episodes, self.gamma, self.teacher_weights, weights[i],
+                seed=self.seed + 10_000 + iteration,
+            )
+            for i, member in enumerate(members)
+        ]  # fmt: skip
+        for i, (member, evaluation) in enumerate(zip(members, self.evaluations)):
+            self.archive.add(evaluation.learned_discounted, member.policy, weights[i], i, num_timesteps, evaluation.episodes)
+        self.eval_seconds += time.perf_counter() - start
+        return self.evaluations
+
+    def learned_front(self) -> np.ndarray:
+        """(N, m) members' discounted learned returns at the last evaluation."""
+        return np.stack([e.learned_discounted for e in self.evaluations])
+
+    def refresh_archive(self, reward_function: TransitionReward) -> int:
+        """Rescore the Pareto archive under the current vector reward (after every reward-model update), so that PSA
+        compares members with archived policies under the same rewards.
+
+        :param reward_function: the updated reward
+        :return: the entries kept
+        """
+
+        def score(entry: Any) -> np.ndarray:
+            rewards = [learned_rewards(reward_function, episode, entry.weight) for episode in entry.episodes]
+            return np.mean(np.stack([discounted_return(r, self.gamma) for r in rewards]), axis=0)
+
+        return self.archive.rescore(score)
+
+    def report(self, weights: np.ndarray, num_timesteps: int) -> dict[str, Any]:
+        """The last evaluation as plain numbers: ground-truth front and its metrics (when teacher weights are known).
+
+        :param weights: (N, m) the members' weights
+        :param num_timesteps: the population's env steps
+        """
+        out: dict[str, Any] = {"env_steps": num_timesteps, "weights": weights.tolist()}
+        if not self.evaluations:
+            return out
+        out["learned_front"] = self.learned_front().tolist()
+        if self.teacher_weights is not None:
+            front = np.stack([e.teacher_return for e in self.evaluations])  # type: ignore[misc]
+            discounted = np.stack([e.teacher_discounted for e in self.evaluations])  # type: ignore[misc]
+            out["front"] = front.tolist()
+            out["front_discounted"] = discounted.tolist()
+            out.update(front_metrics(front, self.ref_point))
+            if self.ref_point is not None:
+                out["hypervolume_discounted"] = front_metrics(discounted, self.ref_point)["hypervolume"]
+            out["non_dominated"] = non_dominated_mask(front).tolist()
+        rates = [e.success_rate for e in self.evaluations if e.success_rate is not None]
+        if rates:
+            out["success_rate"] = float(np.mean(rates))
+        return out
+
+    def log(self, weights: np.ndarray, num_timesteps: int, iteration: int) -> None:
+        """Record the last evaluation through the SB3 logger and dump it.
+
+        :param weights: (N, m) the members' weights
+        :param num_timesteps: the population's env steps
+        :param iteration: the population's iteration
+        """
+        logger = self.logger
+        logger.record("population/env_steps", num_timesteps)
+        logger.record("population/iteration", iteration)
+        logger.record("population/archive_size", len(self.archive))
+        for i, evaluation in enumerate(self.evaluations):
+            for j, name in enumerate(self.objective_names):
+                logger.record(f"eval/member_{i}/learned_return_{name}", float(evaluation.learned_return[j]))
+                logger.record(f"eval/member_{i}/weight_{name}", float(weights[i, j]))
+        report = self.report(weights, num_timesteps)
+        if "front" in report:
+            front = np.asarray(report["front"])
+            for j, name in enumerate(self.teacher_names):
+                logger.record(f"validation/gt_teacher_{name}_return", float(front[:, j].max()))
+                logger.record(f"validation/gt_teacher_{name}_return_mean", float(front[:, j].mean()))
+            for key in REPORTED_KEYS:
+                if key in report:
+                    logger.record(f"validation/{key}", report[key])
+        if self.on_log is not None:
+            self.on_log(logger)
+        logger.dump(num_timesteps)
+
+
+def _forward(name: str, doc: str) -> property:
+    """A read-write attribute of the population that lives on its front reporter."""
+    return property(lambda self: getattr(self.front, name), lambda self, value: setattr(self.front, name, value), doc=doc)
+
+
+class PopulationBase:
+    """What every population has: the env, the reward, N weights, counters, the storage list, and one
+    :class:`FrontReporter` (whose reporting attributes it exposes as its own).
+
+    :param env: the training VecEnv
+    :param reward_function: the m-dim reward the members optimise
+    :param front: the front reporter
+    :param pop_size: N (members, or evaluation points of one weight-conditioned learner)
+    :param exchange_every: env steps per turn
+    :param seed: run seed
+    :param verbose: 0 or 1
+    """
+
+    teacher_weights = _forward("teacher_weights", "(n_teachers, d) ground-truth teacher weights, for reporting only")
+    teacher_names = _forward("teacher_names", "names of the teachers, for log keys")
+    objective_names = _forward("objective_names", "names of the m reward components, for log keys")
+    ref_point = _forward("ref_point", "hypervolume reference point of the ground-truth teacher returns")
+    evaluations = _forward("evaluations", "the members' last evaluations")
+    archive = _forward("archive", "the Pareto archive of evaluated policies")
+    on_log = _forward("on_log", "a function adding keys to each evaluation's log record")
+    logger = _forward("logger", "the population's SB3 logger")
+
+    def __init__(
+        self, env: VecEnv, reward_function: TransitionReward, front: FrontReporter, pop_size: int, exchange_every: int,
+        seed: int = 0, verbose: int = 0,
+    ):  # fmt: skip
+        if pop_size < 1:
+            raise ValueError(f"pop_size must be >= 1, got {pop_size}")
+        if exchange_every < 1:
+            raise ValueError(f"exchange_every must be >= 1, got {exchange_every}")
+        self.env = env
+        self.reward_function = reward_function
+        self.m = reward_function.reward_dim
+        self.front = front
+        self.pop_size = pop_size
+        self.exchange_every = exchange_every
+        self.seed = seed
+        self.verbose = verbose
+        self.num_timesteps = 0
+        self.current_member = 0
+        self.iteration = 0
+        self.train_seconds = 0.0
+        self.members: list[Any] = []
+        self.storages: list[RelabelingReplayBuffer] = []
+        self.weights = np.zeros((pop_size, self.m), dtype=np.float32)
+
+    @property
+    def eval_env(self) -> gym.Env:
+        """The evaluation env."""
+        return self.front.eval_env
+
+    @property
+    def eval_episodes(self) -> int:
+        """Deterministic episodes per member evaluation."""
+        return self.front.eval_episodes
+
+    @property
+    def gamma(self) -> float:
+        """Discount of the members and of the discounted figures."""
+        return self.front.gamma
+
+    @property
+    def timings(self) -> dict[str, float]:
+        """Seconds spent training and evaluating."""
+        return {"train_seconds": self.train_seconds, "eval_seconds": self.front.eval_seconds}
+
+    @property
+    def storage(self) -> RelabelingReplayBuffer:
+        """The shared storage (the first one without sharing)."""
+        return self.storages[0]
+
+    def _make_logger(self, name: str | None) -> Logger:
+        return self.front.make_logger(name)
+
+    def relabel_all(self) -> None:
+        """Recompute every storage's stale reward cache now."""
+        for storage in self.storages:
+            storage.relabel_all()
+
+    def rewards_updated(self, relabel_all: bool) -> None:
+        """The reward models were refitted; relabel every stored transition now if ``relabel_all``.
+
+        :param relabel_all: recompute every stale cached reward now instead of at sample time
+        """
+        if relabel_all:
+            self.relabel_all()
+
+    def evaluate(self) -> list[MemberEvaluation]:
+        """Evaluate every member; offer each to the Pareto archive (on discounted learned returns, as MORL/D)."""
+        return self.front.evaluate(self.members, self.weights, self.reward_function, self.num_timesteps, self.iteration)
+
+    def learned_front(self) -> np.ndarray:
+        """(N, m) members' discounted learned returns at the last evaluation."""
+        return self.front.learned_front()
+
+    def report(self) -> dict[str, Any]:
+        """The last evaluation as plain numbers: ground-truth front and its metrics (when teacher weights are known)."""
+        return self.front.report(self.weights, self.num_timesteps)
+
+    def log(self) -> None:
+        """Record the last evaluation through the SB3 logger and dump it."""
+        self.front.log(self.weights, self.num_timesteps, self.iteration)
+
+    def learn(self, total_timesteps: int, callback: BaseCallback | None = None, progress_bar: bool = False) -> PopulationBase:
+        """Train for ``total_timesteps`` more environment steps (over all members).
+
+        :param total_timesteps: environment steps to add
+        :param callback: SB3 callback passed to every member's ``learn``
+        :param progress_bar: show one progress bar for the population (tqdm / rich)
+        """
+        target = self.num_timesteps + int(total_timesteps)
+        bar = None
+        callbacks: list[BaseCallback] = [] if callback is None else [callback]
+        if progress_bar:
+            from tqdm.rich import tqdm
+
+            bar = tqdm(total=int(total_timesteps), desc="MORL/D")
+            callbacks.append(PopulationProgress(bar))
+        try:
+            while self.num_timesteps < target:
+                if not self.train_turn(min(self.exchange_every, target - self.num_timesteps), CallbackList(callbacks)):
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+        return self
+
+    def train_turn(self, steps: int, callback: BaseCallback | None = None) -> bool:
+        """One turn of ``steps`` env steps, then evaluation and logging; False if a callback asked to stop."""
+        raise NotImplementedError
+
+    def _single_learner_turn(self, learner: BaseAlgorithm, steps: int, callback: BaseCallback | None = None) -> bool:
+        """A turn of a population that is one learner (Envelope's network, FPbRL's PPO): it collects and trains for
+        ``steps`` env steps, then the members are evaluated and the record logged.
+
+        :param learner: the SB3 algorithm
+        :param steps: env steps
+        :param callback: SB3 callback for its ``learn``
+        :return: False if a callback asked to stop
+        """
+        start = time.perf_counter()
+        before = learner.num_timesteps
+        learner.learn(steps, callback=callback, reset_num_timesteps=False, progress_bar=False)
+        collected = learner.num_timesteps - before
+        self.num_timesteps += collected
+        self.train_seconds += time.perf_counter() - start
+        self.evaluate()
+        self.iteration += 1
+        self.log()
+        return collected >= steps
+
+
+__all__ = ["FrontReporter", "PopulationBase", "PopulationProgress"]
