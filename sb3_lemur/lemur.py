@@ -19,31 +19,28 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.utils import set_random_seed
 
-from sb3_lemur.buffers import RelabelingReplayBuffer
-from sb3_lemur.config import ConfigError, LemurConfig, TeacherConfig, parse_config
+from sb3_lemur.config import ConfigError, LemurConfig
 from sb3_lemur.env_util import make_mo_env, make_vec_env, reward_space_of
-from sb3_lemur.exploration import KNNStateEntropyReward, make_explorer, pretrain
-from sb3_lemur.human.settings import HumanConfig
+from sb3_lemur.exploration import make_explorer, pretrain
+from sb3_lemur.human.labelling import serve_labelling
 from sb3_lemur.human.teacher import HumanTeacher
 from sb3_lemur.morld.batched import check_batched_engine
 from sb3_lemur.morld.population import PopulationProgress
 from sb3_lemur.populations import Population, member_kwargs
 from sb3_lemur.preferences.schedule import FeedbackSchedule
 from sb3_lemur.preferences.segments import valid_segment_starts
-from sb3_lemur.preferences.teachers import ScriptedTeacher, Teacher, TeacherPanel, WeightSchedule
+from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
 from sb3_lemur.recipes import CORE_RECIPES, Recipe
 from sb3_lemur.reward_learner import PreferenceRewardLearner
-from sb3_lemur.reward_source import GroundTruthRewardSource, RewardSource, fit_summary
+from sb3_lemur.reward_source import GroundTruthRewardSource, RewardSource, fit_summary, log_feedback
 from sb3_lemur.run_store import (
     ALIGNMENT_KEYS,
-    BUFFER_FILE,
     CHECKPOINT,
     CHECKPOINTS,
     STATE_FILE,
@@ -51,11 +48,11 @@ from sb3_lemur.run_store import (
     drop_lost_progress,
     evaluation_protocol,
     front_alignment,
-    load_rng,
-    save_rng,
-    without_nan,
+    restore_checkpoint,
+    run_results,
+    write_checkpoint,
 )
-from sb3_lemur.safe_paths import UnsafeNameError, check_name
+from sb3_lemur.teacher_setup import build_teacher, check_episode_length, check_teachers, run_teachers
 
 # The names of LEMUR's own recipes (its pipeline and the baselines that differ only in how signals are aggregated).
 VARIANTS = tuple(CORE_RECIPES)
@@ -63,42 +60,6 @@ __all__ = [
     "ALIGNMENT_KEYS", "CHECKPOINT", "CHECKPOINTS", "LEMUR", "STATE_FILE", "VARIANTS", "build_teacher",
     "check_episode_length", "drop_lost_progress", "evaluation_protocol", "fit_summary",
 ]  # fmt: skip
-
-
-def build_teacher(config: TeacherConfig, seed: int, human: HumanConfig | None = None) -> Teacher:
-    """A teacher from its config entry: scripted (preset, mistake rate, weight schedule) or human (a labelling page).
-
-    :param config: the entry
-    :param seed: its label-noise seed
-    :param human: the run's ``human`` section (lease timeout of a human teacher)
-    """
-    if config.kind == "human":
-        person = HumanTeacher(config.name, config.weights, lease_timeout_s=(human or HumanConfig()).lease_timeout_s)
-        return cast(Teacher, person)  # its anchor is None until LEMUR gives it the simplex centre
-    weights: Any = config.weights
-    if config.schedule:
-        weights = WeightSchedule([(0, weights), *[(int(step), w) for step, w in config.schedule]])
-    teacher = ScriptedTeacher.from_preset(config.preset, config.name, weights, scale=config.scale, seed=seed)
-    if config.eps is not None:
-        teacher.eps = float(config.eps)
-    return teacher
-
-
-def check_episode_length(env: Any, segment_length: int, env_id: str) -> None:
-    """Refuse a ``segment_length`` longer than every episode of the env (known from its spec's ``max_episode_steps``).
-
-    :param env: the env (its ``spec``)
-    :param segment_length: H
-    :param env_id: for the message
-    :raises ConfigError: when no segment could ever be cut
-    """
-    spec = getattr(env, "spec", None)
-    limit = None if spec is None else spec.max_episode_steps
-    if limit is not None and segment_length > limit:
-        raise ConfigError(
-            f"segment_length {segment_length} is longer than {env_id}'s episodes ({limit} steps, max_episode_steps): "
-            f"no segment could be cut; set segment_length:{limit} or less"
-        )
 
 
 class LEMUR:
@@ -161,19 +122,14 @@ class LEMUR:
         set_random_seed(seed)
         self.env = make_vec_env(env_id, config.n_envs, seed=seed, env_kwargs=config.env_kwargs)
         self.eval_env = make_mo_env(env_id, **config.env_kwargs)
-        self._check_teachers(teachers)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         native_dim = reward_space_of(self.eval_env).shape[0]
-        all_teachers: list[Teacher] = teachers or [
-            build_teacher(t, seed + 101 * i, config.human) for i, t in enumerate(config.teachers)
-        ]
-        for teacher in all_teachers:
-            if isinstance(teacher, HumanTeacher):
-                teacher.budget = config.total_queries
-                if teacher.anchor is None:
-                    teacher.anchor = np.full(native_dim, 1.0 / native_dim, dtype=np.float32)
+        check_teachers(config, env_id, native_dim, self.algo, recipe.accepts_humans, teachers)
+        check_episode_length(self.eval_env, config.segment_length, env_id)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
         self.schedule = FeedbackSchedule(
-            all_teachers, {t.name: t.start_step for t in config.teachers}, self._feedback_interval()
+            run_teachers(config, seed, native_dim, teachers),
+            {t.name: t.start_step for t in config.teachers},
+            self._feedback_interval(),
         )
         self.labelling: Any = None  # the labelling server, once started
         self.explorer_timesteps = 0
@@ -202,30 +158,6 @@ class LEMUR:
                 check_batched_engine(self.env.action_space, self._member_kwargs())
             except ValueError as error:
                 raise ConfigError(f"{env_id}: {error}") from None
-
-    def _check_teachers(self, teachers: list[Teacher] | None) -> None:
-        """Refuse, before any work, teachers the env or the recipe cannot have (one-line messages naming the fix)."""
-        config, env_id = self.config, self.env_id
-        native_dim = reward_space_of(self.eval_env).shape[0]
-        humans = [tc.name for tc in config.teachers if tc.kind == "human"]
-        if humans and not self.recipe.accepts_humans:
-            raise ConfigError(
-                f"human teachers ({', '.join(humans)}) need --algo lemur: {self.algo} reads every teacher's ground truth "
-                "or pools their labels"
-            )
-        for tc in config.teachers:
-            if tc.kind == "human" and tc.weights is None:
-                tc.weights = [1.0 / native_dim] * native_dim  # a person's declared anchor: the simplex centre
-            if tc.weights is None or len(tc.weights) != native_dim:
-                raise ConfigError(
-                    f"teacher {tc.name!r} has {len(tc.weights or [])} weights but {env_id} has {native_dim} native objectives"
-                )
-        check_episode_length(self.eval_env, config.segment_length, env_id)
-        for i, teacher in enumerate(teachers or []):
-            try:
-                check_name(teacher.name, f"teachers[{i}].name")
-            except UnsafeNameError as error:
-                raise ConfigError(str(error)) from None
 
     # ------------------------------------------------------------------ Algorithm 1
     def learn(
@@ -548,24 +480,9 @@ class LEMUR:
         :return: teacher name -> URL of their page (empty without human teachers)
         """
         humans = self.human_teachers()
-        if not humans:
-            return {}
-        if self.labelling is None:
-            from sb3_lemur.human.clips import ClipRenderer
-            from sb3_lemur.human.server import LabellingServer
-
-            settings = self.config.human
-            env_id, env_kwargs = self.env_id, dict(self.config.env_kwargs)
-            renderer = ClipRenderer(
-                lambda: make_mo_env(env_id, render_mode="rgb_array", **env_kwargs), settings.fps, settings.frame_size
-            )
-            self.labelling = LabellingServer(
-                humans, renderer, settings.host if host is None else host, settings.port if port is None else port
-            ).start()
-            if not quiet:
-                for name, url in self.labelling.urls.items():
-                    print(f"labelling page for teacher {name}: {url}", flush=True)
-        return self.labelling.urls
+        if humans and self.labelling is None:
+            self.labelling = serve_labelling(humans, self.env_id, self.config, host, port, quiet)
+        return {} if not humans else self.labelling.urls
 
     def close(self) -> None:
         """Stop the labelling server (unanswered queries stay on disk: a resumed run serves them again)."""
@@ -575,19 +492,7 @@ class LEMUR:
 
     # ------------------------------------------------------------------ logging and results
     def _log_extras(self, logger: Any) -> None:
-        # Labels given so far: a restarted run replaying its past does not count the later ones already on disk.
-        for name, used in self.source.queries_used(up_to_step=self.num_timesteps).items():
-            logger.record(f"reward/{name}_queries", used)
-            if self.learner is not None and name in self.learner.asynchronous_teachers():
-                logger.record(f"reward/{name}_waiting", self.learner.outstanding(name))
-        for name, fit in self.last_fit.items():
-            logger.record(f"reward/{name}_loss", fit["loss"])
-            logger.record(f"reward/{name}_accuracy", fit["accuracy"])
-            if fit.get("validation_queries"):
-                logger.record(f"reward/{name}_val_loss", fit["validation_loss"])
-                logger.record(f"reward/{name}_val_accuracy", fit["validation_accuracy"])
-                logger.record(f"reward/{name}_best_epoch", fit["best_epoch"])
-        logger.record("reward/feedback_sessions", self.sessions)
+        log_feedback(logger, self.source, self.num_timesteps, self.sessions)
         self.last_alignment = self.alignment()
         if self.last_alignment is not None:
             for key in ALIGNMENT_KEYS:
@@ -606,34 +511,7 @@ class LEMUR:
     def results(self) -> dict[str, Any]:
         """The run's figures, as ``results.json`` holds them (see the README for the schema; undefined figures are
         None, never NaN, so the file is strict JSON)."""
-        population = self.population
-        if population is not None and not population.evaluations:
-            population.evaluate()  # e.g. a run resumed after its budget was spent: evaluations are not checkpointed
-        report = population.report() if population is not None else {}
-        alignment = self.alignment()
-        return without_nan({
-            "env": self.env_id,
-            "algo": self.algo,
-            "seed": self.seed,
-            "env_steps": self.num_timesteps,
-            "explorer_steps": self.explorer_timesteps,
-            "queries_per_teacher": self.queries_used(),
-            "wall_time_s": self.wall_time_s,
-            "teacher_names": list(self.active),
-            "front": report.get("front"),
-            "front_discounted": report.get("front_discounted"),
-            "hypervolume": report.get("hypervolume"),
-            "hypervolume_discounted": report.get("hypervolume_discounted"),
-            "ref_point": None if population is None or population.ref_point is None else population.ref_point.tolist(),
-            "sparsity": report.get("sparsity"),
-            "eum": report.get("eum"),
-            "cardinality": report.get("cardinality"),
-            "weights": report.get("weights"),
-            "reward_alignment": None if alignment is None else {k: alignment[k] for k in ALIGNMENT_KEYS},
-            "success_rate": report.get("success_rate"),
-            **evaluation_protocol(self.config),
-            **self._extra_results(),
-        })  # fmt: skip
+        return run_results(self, self.alignment(), self._extra_results())
 
     # ------------------------------------------------------------------ use
     def pareto_front(self) -> list[dict[str, Any]]:
@@ -680,27 +558,8 @@ class LEMUR:
         :param path: the run directory (default: this run's)
         """
         store = self.store if path is None else RunStore(path)
-        store.write(self._write_checkpoint)
+        store.write(lambda folder: write_checkpoint(self, folder))
         self.last_checkpoint_step = self.num_timesteps
-
-    def _write_checkpoint(self, folder: Path) -> dict[str, Any]:
-        if self.population is None and self.explorer is not None:
-            self.explorer.save(folder / "explorer.zip")
-        elif self.population is not None:
-            self.population.save(folder / "population")
-        self._save_extra(folder)
-        self.source.save(folder)
-        save_to_pkl(folder / BUFFER_FILE, self.buffer)
-        teachers = {t.name: t.rng.bit_generator.state for t in self.all_teachers if hasattr(t, "rng")}
-        save_rng(folder, {**self.source.rng_state(), "teachers": teachers})
-        return {
-            "env_id": self.env_id, "seed": self.seed, "oracle": self.oracle, "algo": self.algo,
-            "config": self.config.to_dict(),
-            "explorer_timesteps": self.explorer_timesteps, "num_timesteps": self.num_timesteps, "active": self.active,
-            "last_feedback_step": self.last_feedback_step, "sessions": self.sessions, "wall_time_s": self.wall_time_s,
-            "has_population": self.population is not None,
-            "extra": {**self.source.state(), **self._extra_state()},
-        }  # fmt: skip
 
     @staticmethod
     def checkpoint_dirs(run_dir: str | os.PathLike) -> list[Path]:
@@ -729,56 +588,5 @@ class LEMUR:
         """
         run_dir = Path(run_dir)
         return RunStore(run_dir).restore(
-            lambda checkpoint, state: cls._load_checkpoint(checkpoint, state, run_dir, log_formats, verbose)
+            lambda checkpoint, state: restore_checkpoint(cls, checkpoint, state, run_dir, log_formats, verbose)
         )
-
-    @classmethod
-    def _load_checkpoint(
-        cls, checkpoint: Path, state: dict[str, Any], run_dir: Path, log_formats: list[str] | None, verbose: int
-    ) -> LEMUR:
-        """Restore a run from one checkpoint folder (see :meth:`load`)."""
-        algo = state.get("algo", "lemur")
-        if algo not in cls.RECIPES:
-            raise ConfigError(
-                f"{run_dir} is a run of --algo {algo}, not of {cls.__name__}: restore it with "
-                "sb3_lemur.algorithms.load_run(run_dir) (or python -m sb3_lemur.train --resume)"
-            )
-        drop_lost_progress(run_dir, checkpoint, state)
-        config = parse_config(state["config"], where=f"{checkpoint / STATE_FILE}")
-        lemur = cls(
-            state["env_id"], config, run_dir, state["seed"], state["oracle"], log_formats=log_formats, verbose=verbose,
-            algo=algo,
-        )  # fmt: skip
-        for name in state["active"]:
-            if name not in lemur.active:
-                lemur.active.append(name)
-                lemur.source.add_teacher(lemur.teacher(name), lemur.ground_truth_weights(state["num_timesteps"]))
-        lemur.source.follow_teachers(lemur.ground_truth_weights(state["num_timesteps"]))
-        buffer: RelabelingReplayBuffer = load_from_pkl(checkpoint / BUFFER_FILE)
-        buffer.device = lemur.buffer.device
-        lemur.buffer = buffer
-        lemur.explorer_timesteps = state["explorer_timesteps"]
-        lemur.last_feedback_step = state["last_feedback_step"]
-        lemur.sessions = state["sessions"]
-        lemur.wall_time_s = state["wall_time_s"]
-        lemur.source.load_state(state.get("extra", {}))
-        lemur._restore_extra(state.get("extra", {}), checkpoint)
-        lemur.source.load(checkpoint)
-        if state["has_population"]:
-            lemur.explorer = None
-            lemur.population = lemur._make_population()
-            lemur.population.load_members(checkpoint / "population")
-        elif (checkpoint / "explorer.zip").exists():
-            explorer = type(lemur.explorer).load(checkpoint / "explorer.zip", env=lemur.env, device=config.device)
-            buffer.set_reward_function(KNNStateEntropyReward(buffer, seed=lemur.seed, **lemur._entropy_kwargs()))
-            buffer.weight = [1.0]
-            explorer.replay_buffer = buffer
-            lemur.explorer = explorer
-        buffer.start_new_episodes()  # the env restarts: no segment may join the pieces before and after the crash
-        rng = load_rng(checkpoint)
-        lemur.source.set_rng_state(rng)
-        for teacher in lemur.all_teachers:
-            if teacher.name in rng["teachers"] and hasattr(teacher, "rng"):
-                teacher.rng.bit_generator.state = rng["teachers"][teacher.name]
-        lemur.last_checkpoint_step = lemur.num_timesteps
-        return lemur

@@ -336,6 +336,31 @@ def preference_source(
     return PreferenceRewardSource(learner, config.queries_per_session, config.total_queries, config.human.refit_labels)
 
 
+def log_feedback(logger: Any, source: RewardSource, step: int, sessions: int) -> None:
+    """Record the feedback so far: labels per teacher (given up to ``step``: a restarted run replaying its past does
+    not count the later ones already on disk), queries a person has not answered yet, the last fits, sessions.
+
+    :param logger: the SB3 logger
+    :param source: the reward source
+    :param step: the MORL step
+    :param sessions: feedback sessions so far
+    """
+    learner = source.learner
+    waiting = [] if learner is None else learner.asynchronous_teachers()
+    for name, used in source.queries_used(up_to_step=step).items():
+        logger.record(f"reward/{name}_queries", used)
+        if learner is not None and name in waiting:
+            logger.record(f"reward/{name}_waiting", learner.outstanding(name))
+    for name, fit in source.last_fit.items():
+        logger.record(f"reward/{name}_loss", fit["loss"])
+        logger.record(f"reward/{name}_accuracy", fit["accuracy"])
+        if fit.get("validation_queries"):
+            logger.record(f"reward/{name}_val_loss", fit["validation_loss"])
+            logger.record(f"reward/{name}_val_accuracy", fit["validation_accuracy"])
+            logger.record(f"reward/{name}_best_epoch", fit["best_epoch"])
+    logger.record("reward/feedback_sessions", sessions)
+
+
 __all__ = [
     "GroundTruthRewardSource",
     "PreferenceRewardSource",

@@ -22,10 +22,13 @@ from typing import Any, TypeVar
 
 import numpy as np
 import torch as th
+from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 
 from sb3_lemur.atomic_io import CorruptCheckpointError, commit_directory, verify_directory
-from sb3_lemur.config import ConfigError
+from sb3_lemur.buffers import RelabelingReplayBuffer
+from sb3_lemur.config import ConfigError, parse_config
 from sb3_lemur.csv_logging import drop_rows_after
+from sb3_lemur.exploration import KNNStateEntropyReward
 from sb3_lemur.metrics.alignment import reward_alignment
 from sb3_lemur.morld.evaluation import learned_rewards
 
@@ -246,6 +249,130 @@ def front_alignment(
     return reward_alignment(predicted, true, gamma=gamma, policy_ids=policy_ids)  # type: ignore[arg-type]
 
 
+def write_checkpoint(run: Any, folder: Path) -> dict[str, Any]:
+    """Write a run's checkpoint files into ``folder`` (being built) and return its state file's contents: the explorer
+    or the population, the algorithm's own files, the reward models, the buffer and every RNG state.
+
+    :param run: the run (a :class:`~sb3_lemur.lemur.LEMUR`)
+    :param folder: the new checkpoint folder
+    """
+    if run.population is None and run.explorer is not None:
+        run.explorer.save(folder / "explorer.zip")
+    elif run.population is not None:
+        run.population.save(folder / "population")
+    run._save_extra(folder)
+    run.source.save(folder)
+    save_to_pkl(folder / BUFFER_FILE, run.buffer)
+    teachers = {t.name: t.rng.bit_generator.state for t in run.all_teachers if hasattr(t, "rng")}
+    save_rng(folder, {**run.source.rng_state(), "teachers": teachers})
+    return {
+        "env_id": run.env_id, "seed": run.seed, "oracle": run.oracle, "algo": run.algo,
+        "config": run.config.to_dict(),
+        "explorer_timesteps": run.explorer_timesteps, "num_timesteps": run.num_timesteps, "active": run.active,
+        "last_feedback_step": run.last_feedback_step, "sessions": run.sessions, "wall_time_s": run.wall_time_s,
+        "has_population": run.population is not None,
+        "extra": {**run.source.state(), **run._extra_state()},
+    }  # fmt: skip
+
+
+def restore_checkpoint(
+    cls: Any, checkpoint: Path, state: dict[str, Any], run_dir: Path, log_formats: list[str] | None, verbose: int
+) -> Any:
+    """Build a run of ``cls`` from one checkpoint folder: counters, RNG states, buffer, reward models, explorer or
+    population (see :meth:`LEMUR.load <sb3_lemur.lemur.LEMUR.load>`).
+
+    :param cls: :class:`~sb3_lemur.lemur.LEMUR` or the subclass that runs the checkpoint's algorithm
+    :param checkpoint: the folder
+    :param state: its state file's contents
+    :param run_dir: the run directory
+    :param log_formats: SB3 logger formats
+    :param verbose: 0 or 1
+    :raises ConfigError: when ``cls`` does not run the checkpoint's algorithm
+    """
+    algo = state.get("algo", "lemur")
+    if algo not in cls.RECIPES:
+        raise ConfigError(
+            f"{run_dir} is a run of --algo {algo}, not of {cls.__name__}: restore it with "
+            "sb3_lemur.algorithms.load_run(run_dir) (or python -m sb3_lemur.train --resume)"
+        )
+    drop_lost_progress(run_dir, checkpoint, state)
+    config = parse_config(state["config"], where=f"{checkpoint / STATE_FILE}")
+    run = cls(
+        state["env_id"], config, run_dir, state["seed"], state["oracle"], log_formats=log_formats, verbose=verbose,
+        algo=algo,
+    )  # fmt: skip
+    for name in state["active"]:
+        if name not in run.active:
+            run.active.append(name)
+            run.source.add_teacher(run.teacher(name), run.ground_truth_weights(state["num_timesteps"]))
+    run.source.follow_teachers(run.ground_truth_weights(state["num_timesteps"]))
+    buffer: RelabelingReplayBuffer = load_from_pkl(checkpoint / BUFFER_FILE)
+    buffer.device = run.buffer.device
+    run.buffer = buffer
+    run.explorer_timesteps = state["explorer_timesteps"]
+    run.last_feedback_step = state["last_feedback_step"]
+    run.sessions = state["sessions"]
+    run.wall_time_s = state["wall_time_s"]
+    run.source.load_state(state.get("extra", {}))
+    run._restore_extra(state.get("extra", {}), checkpoint)
+    run.source.load(checkpoint)
+    if state["has_population"]:
+        run.explorer = None
+        run.population = run._make_population()
+        run.population.load_members(checkpoint / "population")
+    elif (checkpoint / "explorer.zip").exists():
+        explorer = type(run.explorer).load(checkpoint / "explorer.zip", env=run.env, device=config.device)
+        buffer.set_reward_function(KNNStateEntropyReward(buffer, seed=run.seed, **run._entropy_kwargs()))
+        buffer.weight = [1.0]
+        explorer.replay_buffer = buffer
+        run.explorer = explorer
+    buffer.start_new_episodes()  # the env restarts: no segment may join the pieces before and after the crash
+    rng = load_rng(checkpoint)
+    run.source.set_rng_state(rng)
+    for teacher in run.all_teachers:
+        if teacher.name in rng["teachers"] and hasattr(teacher, "rng"):
+            teacher.rng.bit_generator.state = rng["teachers"][teacher.name]
+    run.last_checkpoint_step = run.num_timesteps
+    return run
+
+
+def run_results(run: Any, alignment: dict[str, Any] | None, extra: dict[str, Any]) -> dict[str, Any]:
+    """A run's figures, as ``results.json`` holds them (see the README for the schema; undefined figures are None,
+    never NaN, so the file is strict JSON).
+
+    :param run: the run (a :class:`~sb3_lemur.lemur.LEMUR`)
+    :param alignment: its reward-alignment metrics, or None
+    :param extra: the algorithm's own entries
+    """
+    population = run.population
+    if population is not None and not population.evaluations:
+        population.evaluate()  # e.g. a run resumed after its budget was spent: evaluations are not checkpointed
+    report = population.report() if population is not None else {}
+    return without_nan({
+        "env": run.env_id,
+        "algo": run.algo,
+        "seed": run.seed,
+        "env_steps": run.num_timesteps,
+        "explorer_steps": run.explorer_timesteps,
+        "queries_per_teacher": run.queries_used(),
+        "wall_time_s": run.wall_time_s,
+        "teacher_names": list(run.active),
+        "front": report.get("front"),
+        "front_discounted": report.get("front_discounted"),
+        "hypervolume": report.get("hypervolume"),
+        "hypervolume_discounted": report.get("hypervolume_discounted"),
+        "ref_point": None if population is None or population.ref_point is None else population.ref_point.tolist(),
+        "sparsity": report.get("sparsity"),
+        "eum": report.get("eum"),
+        "cardinality": report.get("cardinality"),
+        "weights": report.get("weights"),
+        "reward_alignment": None if alignment is None else {k: alignment[k] for k in ALIGNMENT_KEYS},
+        "success_rate": report.get("success_rate"),
+        **evaluation_protocol(run.config),
+        **extra,
+    })  # fmt: skip
+
+
 __all__ = [
     "ALIGNMENT_KEYS",
     "ARGS_FILE",
@@ -260,6 +387,9 @@ __all__ = [
     "front_alignment",
     "load_rng",
     "next_run_dir",
+    "restore_checkpoint",
+    "run_results",
+    "write_checkpoint",
     "save_rng",
     "without_nan",
 ]
