@@ -95,13 +95,17 @@ class MoralRewardSource(QuietRewardSource):
     :param datasets: teacher name -> its dataset
     """
 
-    def __init__(self, datasets: dict[str, PreferenceDataset], obs_dim: int):
+    def __init__(self, datasets: dict[str, PreferenceDataset], obs_dim: int, active_queries: int):
         super().__init__(None)
         self.datasets = datasets
         self.obs_dim = obs_dim
+        self.active_queries = active_queries
 
     def queries_used(self, up_to_step: int | None = None) -> dict[str, int]:
         return {name: len(dataset) for name, dataset in self.datasets.items()}
+
+    def budget_left(self, step: int) -> bool:
+        return sum(self.queries_used().values()) < self.active_queries
 
 
 def moral_source(lemur: Any, panel: TeacherPanel) -> MoralRewardSource:
@@ -120,7 +124,7 @@ def moral_source(lemur: Any, panel: TeacherPanel) -> MoralRewardSource:
             path_under(lemur.run_dir, "preferences", name), name, obs_dim, action_dim, lemur.config.segment_length
         )
         for name in panel.names
-    }, obs_dim)  # fmt: skip
+    }, obs_dim, lemur.config.moral.active_queries)  # fmt: skip
 
 
 def moral_member_kwargs(config: Any, action_space: Any) -> dict[str, Any]:
@@ -142,7 +146,7 @@ def moral_population(lemur: Any) -> MORLDPopulation:
 
     :param lemur: the MORAL run (its posterior)
     """
-    population = build_morld(lemur, single=True, kwargs=moral_member_kwargs(lemur.config, lemur.env.action_space))
+    population = build_morld(lemur, single=True, kwargs=lemur._member_kwargs())
     population.set_weight(0, lemur.posterior.mean())
     return population
 
@@ -225,8 +229,8 @@ class MORAL(LEMUR):
     def add_teacher(self, teacher: Teacher | str) -> None:
         raise ConfigError("MORAL cannot add a teacher mid-run: its experts and AIRL rewards are trained before the MORL stage")
 
-    def _budget_left(self) -> bool:
-        return sum(self.queries_used().values()) < self.config.moral.active_queries
+    def _member_kwargs(self) -> dict[str, Any]:
+        return moral_member_kwargs(self.config, self.env.action_space)
 
     def _feedback_interval(self) -> int:
         return self.config.moral.query_interval

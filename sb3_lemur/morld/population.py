@@ -13,7 +13,6 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -151,7 +150,7 @@ class MORLDPopulation(PopulationBase):
         self.learning_starts = int(kwargs.pop("learning_starts", 0))
         if kwargs.get("vector_critic"):
             kwargs["reward_dim"] = self.m
-        self.members: list[OffPolicyAlgorithm] = []
+        self.members: list[Any] = []  # SB3 SAC or SACDiscrete (OffPolicyAlgorithm)
         for index in range(pop_size):
             member = make_member(
                 env, buffer_size=1, seed=seed + index, verbose=0, learning_starts=self.learning_starts, **kwargs

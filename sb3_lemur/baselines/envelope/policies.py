@@ -85,7 +85,7 @@ class EnvelopeQNetwork(BaseModel):
         :param weights: (B, d), or (d,) for the same weight everywhere
         :return: (B, A, d)
         """
-        features = self.extract_features(obs, self.features_extractor)
+        features = self.extract_features(obs, self.features_extractor)  # type: ignore[arg-type]  # built in __init__
         weights = weights.to(features.device, features.dtype)
         if weights.dim() == 1:
             weights = weights.expand(features.shape[0], -1)
