@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -34,7 +34,7 @@ class MOMetaWorld(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
         if not (math.isfinite(control_cost_weight) and control_cost_weight >= 0):
             raise ValueError(f"control_cost_weight {control_cost_weight!r} must be a finite number >= 0 (the paper uses 0.1)")
-        base = env.unwrapped
+        base: Any = env.unwrapped  # Meta-World's env: its attributes are not typed
         if not hasattr(base, "sawyer_observation_space"):
             raise ValueError(f"{env} is not a Meta-World env: build it with make_mo_metaworld or metaworld.make_mt_envs")
         if not isinstance(env.action_space, spaces.Box) or env.action_space.shape != (4,):
@@ -78,7 +78,8 @@ class MOMetaWorld(gym.Wrapper, gym.utils.RecordConstructorArgs):
         :return: float32 observation and Meta-World's info
         """
         if seed is not None:
-            self.env.unwrapped.seed(seed)
+            base: Any = self.env.unwrapped
+            base.seed(seed)
         obs, info = self.env.reset(seed=seed, options=options)
         return np.asarray(obs, dtype=np.float32), info
 
@@ -91,7 +92,8 @@ class MOMetaWorld(gym.Wrapper, gym.utils.RecordConstructorArgs):
         applied = np.asarray(action, dtype=np.float32)
         if applied.shape != self.action_space.shape:
             raise ValueError(f"action has shape {applied.shape}, expected {self.action_space.shape}")
-        applied = np.clip(applied, self.action_space.low, self.action_space.high)
+        box = cast(spaces.Box, self.action_space)
+        applied = np.clip(applied, box.low, box.high)
         obs, task_reward, terminated, truncated, info = self.env.step(applied)
         control_cost = self.control_cost_weight * float(np.sum(np.square(applied, dtype=np.float64)))
         reward = np.array([task_reward, -control_cost], dtype=np.float32)
@@ -127,5 +129,6 @@ def make_mo_metaworld(
         raise ValueError(f"max_episode_steps {max_episode_steps!r} must be a positive integer (the paper uses 500)")
     env = metaworld.make_mt_envs(task, seed=seed, max_episode_steps=int(max_episode_steps), render_mode=render_mode)
     # Meta-World truncates at max_path_length by itself and raises when stepped past it: make it the same horizon.
-    env.unwrapped.max_path_length = int(max_episode_steps)
-    return MOMetaWorld(env, control_cost_weight=control_cost_weight)
+    base: Any = env.unwrapped
+    base.max_path_length = int(max_episode_steps)
+    return MOMetaWorld(cast(gym.Env, env), control_cost_weight=control_cost_weight)

@@ -256,6 +256,9 @@ class PopulationBase:
     archive = _forward("archive", "the Pareto archive of evaluated policies")
     on_log = _forward("on_log", "a function adding keys to each evaluation's log record")
     logger = _forward("logger", "the population's SB3 logger")
+    eval_env = _forward("eval_env", "the evaluation env")
+    eval_episodes = _forward("eval_episodes", "deterministic episodes per member evaluation")
+    gamma = _forward("gamma", "discount of the members and of the discounted figures")
 
     def __init__(
         self, env: VecEnv, reward_function: TransitionReward, front: FrontReporter, pop_size: int, exchange_every: int,
@@ -280,21 +283,6 @@ class PopulationBase:
         self.members: list[Any] = []
         self.storages: list[RelabelingReplayBuffer] = []
         self.weights = np.zeros((pop_size, self.m), dtype=np.float32)
-
-    @property
-    def eval_env(self) -> gym.Env:
-        """The evaluation env."""
-        return self.front.eval_env
-
-    @property
-    def eval_episodes(self) -> int:
-        """Deterministic episodes per member evaluation."""
-        return self.front.eval_episodes
-
-    @property
-    def gamma(self) -> float:
-        """Discount of the members and of the discounted figures."""
-        return self.front.gamma
 
     @property
     def timings(self) -> dict[str, float]:
