@@ -262,7 +262,7 @@ class TeacherRewardModel(StandardizedTransitionInputs):
         if not self.config.absorbing:
             shape = () if conditioning is None else conditioning.shape[:-1]
             return th.zeros(shape, device=self.device)
-        x = self.absorbing_embedding
+        x: th.Tensor = self.absorbing_embedding
         if conditioning is not None:
             x = th.broadcast_to(x, (*conditioning.shape[:-1], x.shape[-1]))
         return self._utilities(x, conditioning, None).mean(0)
@@ -347,7 +347,8 @@ class TeacherRewardModel(StandardizedTransitionInputs):
 
         def returns(segments: tuple[th.Tensor, ...], cond: th.Tensor | None) -> th.Tensor:
             mask = segments[3] if len(segments) > 3 else None
-            return self.segment_returns(*segments[:3], cond, absorbing=mask)
+            observations, actions, next_observations = segments[0], segments[1], segments[2]
+            return self.segment_returns(observations, actions, next_observations, cond, absorbing=mask)
 
         if not self.is_weight_conditioned:
             return th.sigmoid(returns(second, None) - returns(first, None))
