@@ -10,8 +10,10 @@ the per-state Spearman correlation.
 Variants: ``absorbing`` (the defaults: segments padded after a termination, a learned absorbing reward, the vector
 reward shifted so that the absorbing state is worth zero), ``today`` (``pad_terminations=False``,
 ``reward_model.absorbing=False``: the earlier behaviour), ``pad_only`` (padded segments, padded steps fixed at zero
-learned reward, no learned absorbing reward). Data: a pre-training-like mix, each episode played with Gaussian actions
-of a scale drawn from {0, 0.1, 0.3, 1} (episodes of about 15 to 200 steps, every one ending in a fall).
+learned reward, no learned absorbing reward), ``capped25`` / ``capped10`` (the defaults, but only 25 % / 10 % of the
+queried segments padded: a bench-only sampler, :class:`CappedPaddedSampler`, not a library option). Data: a
+pre-training-like mix, each episode played with Gaussian actions of a scale drawn from {0, 0.1, 0.3, 1} (episodes of
+about 15 to 200 steps, every one ending in a fall).
 Prints one JSON object on its last line.
 """
 
@@ -30,6 +32,7 @@ from sb3_lemur.env_util import make_vec_env
 from sb3_lemur.metrics import per_state_correlations
 from sb3_lemur.preferences import ScriptedTeacher, TeacherPanel
 from sb3_lemur.preferences.query_sampling import UniformQuerySampler
+from sb3_lemur.preferences.segments import gather_segments, valid_segment_starts
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_models.config import RewardModelConfig
 
@@ -39,7 +42,33 @@ VARIANTS = {
     "absorbing": {"pad_terminations": True, "absorbing": True},
     "today": {"pad_terminations": False, "absorbing": False},
     "pad_only": {"pad_terminations": True, "absorbing": False},
+    "capped25": {"pad_terminations": True, "absorbing": True, "cap": 0.25},
+    "capped10": {"pad_terminations": True, "absorbing": True, "cap": 0.10},
 }
+
+
+class CappedPaddedSampler(UniformQuerySampler):
+    """Uniform segments, except that each one is padded with probability ``cap`` and full otherwise.
+
+    :param cap: the fraction of the queried segments that end in a termination (padded)
+    """
+
+    def __init__(self, cap: float):
+        super().__init__(pad_terminations=True)
+        self.cap = cap
+
+    def sample_pairs(self, store, n_pairs, segment_length, rng, model=None):  # type: ignore[no-untyped-def]
+        starts, columns = valid_segment_starts(store, segment_length, True)
+        full = set(zip(*(a.tolist() for a in valid_segment_starts(store, segment_length, False))))
+        is_full = np.array([(start, column) in full for start, column in zip(starts.tolist(), columns.tolist())])
+        padded_rows, full_rows = np.flatnonzero(~is_full), np.flatnonzero(is_full)
+        n = 2 * n_pairs
+        from_padded = rng.random(n) < self.cap
+        choice = np.where(
+            from_padded, padded_rows[rng.integers(0, len(padded_rows), n)], full_rows[rng.integers(0, len(full_rows), n)]
+        )
+        both = gather_segments(store, starts[choice], columns[choice], segment_length)
+        return both[np.arange(n_pairs)], both[np.arange(n_pairs, n)]
 
 
 def fill(env_id: str, steps: int, seed: int) -> tuple[RelabelingReplayBuffer, np.ndarray]:
@@ -73,6 +102,11 @@ def run_variant(
     anchors = TEACHERS[args.env]
     teachers = TeacherPanel(ScriptedTeacher(name, w, seed=args.seed + i) for i, (name, w) in enumerate(anchors.items()))
     config = RewardModelConfig(learning_rate=args.lr, absorbing=variant["absorbing"])
+    sampler = (
+        CappedPaddedSampler(variant["cap"])
+        if "cap" in variant
+        else UniformQuerySampler(pad_terminations=variant["pad_terminations"])
+    )
     with tempfile.TemporaryDirectory() as data_dir:
         learner = PreferenceRewardLearner(
             teachers,
@@ -81,7 +115,7 @@ def run_variant(
             data_dir,
             config,
             args.segment_length,
-            UniformQuerySampler(pad_terminations=variant["pad_terminations"]),
+            sampler,
             seed=args.seed,
         )
         learner.collect(buffer, args.queries, step=0)
