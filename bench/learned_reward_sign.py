@@ -2,10 +2,11 @@
 
     python bench/learned_reward_sign.py RUN_DIR [--samples 20000] [--seed 0]
 
-RUN_DIR is a run folder (``.../lemur/<env>_1``) with a ``checkpoint/``. The final per-teacher reward models relabel a
-random sample of the checkpointed buffer (as the members' minibatches are relabelled: the vector reward after the
-absorbing-state shift), and each teacher's learned utility is compared with its true utility (the stored native
-vector reward times the teacher's anchor): sign agreement, the fraction that is negative, means, and Spearman.
+RUN_DIR is a run folder (``.../lemur/<env>_1``); its newest intact checkpoint is read. The final per-teacher reward
+models relabel a random sample of the checkpointed buffer (as the members' minibatches are relabelled: the vector
+reward after the absorbing-state shift), and each teacher's learned utility is compared with its true utility (the
+stored native vector reward times the teacher's anchor): sign agreement, the fraction that is negative, means, and
+Spearman.
 Prints one JSON object on its last line.
 """
 
@@ -21,6 +22,7 @@ import torch as th
 from scipy.stats import spearmanr
 
 from sb3_lemur.reward_models.vector_reward import VectorRewardModel, load_teacher_model
+from sb3_lemur.run_store import RunStore
 
 
 def main() -> None:
@@ -29,12 +31,10 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=20_000)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    checkpoint = args.run_dir / "checkpoint"
+    checkpoint = RunStore(args.run_dir).newest_intact()
     with open(checkpoint / "buffer.pkl", "rb") as handle:
         buffer = pickle.load(handle)  # noqa: S301  (the run's own checkpoint)
-    names = json.loads((checkpoint / "lemur.json").read_text()).get("teacher_names") or sorted(
-        path.stem for path in (checkpoint / "reward_models").glob("*.pt") if not path.stem.endswith(".optim")
-    )
+    names = RunStore.read_state(checkpoint)["active"]  # the teachers whose models the run relabels with
     models = [load_teacher_model(checkpoint / "reward_models" / f"{name}.pt") for name in names]
     vector_reward = VectorRewardModel(models)
     buffer.set_reward_function(vector_reward)
