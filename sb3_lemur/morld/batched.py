@@ -128,18 +128,19 @@ def sample_members(
         rewards = (vector * weight_tensor[:, None, :]).sum(dim=-1)
     else:
         rewards = th.stack([scalarize(vector[i], weight_tensor[i], storage.scalarization) for i in range(n)])
-    dones = storage.dones[flat_rows, flat_cols] * (1 - storage.timeouts[flat_rows, flat_cols])
-
-    def gather(array: np.ndarray) -> th.Tensor:
-        return storage.to_torch(array[flat_rows, flat_cols].reshape(draws, batch_size, -1)).float()  # as preprocess_obs
-
+    # The buffer's own gather (timeouts removed from the dones), reshaped to one minibatch per draw.
+    observations, actions, next_observations, dones = storage.transitions_at(flat_rows, flat_cols)
     device = storage.device if device is None else device
+
+    def stacked(tensor: th.Tensor) -> th.Tensor:
+        return tensor.reshape(draws, batch_size, -1).to(device, th.float32)  # float, as preprocess_obs
+
     return StackedBatch(
-        observations=gather(storage.observations).to(device),
-        actions=gather(storage.actions).to(device),
-        next_observations=gather(storage.next_observations).to(device),
+        observations=stacked(observations),
+        actions=stacked(actions),
+        next_observations=stacked(next_observations),
         rewards=rewards.to(device, th.float32),
-        dones=storage.to_torch(dones.reshape(draws, batch_size)).to(device, th.float32),
+        dones=dones.reshape(draws, batch_size).to(device, th.float32),
     )
 
 
