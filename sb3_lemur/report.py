@@ -7,7 +7,8 @@ an experiment tree ``LOG_DIR/<name>/seed_<s>/<algo>/<env>_1/``, see :mod:`sb3_le
 env and method, and writes three tables, each cell the mean ± sample standard deviation (ddof=1) over the group's runs
 (``n`` of them, one per seed):
 
-- front quality: hypervolume and sparsity of the final front;
+- front quality: hypervolume, sparsity and expected utility (EUM) of the final front, and the hypervolume as a fraction
+  of the Oracle's on the same env (the ratio of the group means);
 - reward models: the learned rewards' alignment with the teachers' true utilities (spearman, pearson, voc_traj,
   kendall_tau, tac); ``-`` where a method learns none (the Oracle);
 - fairness (FPbRL's own criterion, for every method): the Generalized Gini welfare (weights proportional to 1/2^i on the
@@ -175,7 +176,38 @@ def _fairness(key: str) -> Callable[[list[plot.Run]], str]:
     return cell
 
 
-FRONT_COLUMNS: list[Column] = [("hypervolume", _metric("hypervolume")), ("sparsity", _metric("sparsity"))]
+FRONT_COLUMNS: list[Column] = [
+    ("hypervolume", _metric("hypervolume")),
+    ("sparsity", _metric("sparsity")),
+    ("EUM", _metric("eum")),
+]
+
+
+def _is_oracle(runs: Sequence[plot.Run]) -> bool:
+    return all(str((run.results or {}).get("algo")) == "oracle" for run in runs)
+
+
+def _mean_hypervolume(runs: Sequence[plot.Run]) -> float | None:
+    values = [v for v in (_number((run.results or {}).get("hypervolume")) for run in runs) if v is not None]
+    return float(np.mean(values)) if values else None
+
+
+def oracle_ratio_column(groups: dict[tuple[str, str], list[plot.Run]]) -> Column:
+    """``HV / Oracle``: a group's mean hypervolume over the mean of the Oracle's runs on the same env (``-`` without
+    an Oracle group on that env, or for the Oracle itself).
+
+    :param groups: as :func:`group_runs` returns them
+    """
+    oracle = {env: _mean_hypervolume(runs) for (env, _), runs in groups.items() if _is_oracle(runs)}
+
+    def cell(runs: list[plot.Run]) -> str:
+        reference = oracle.get(runs[0].env)
+        mean = _mean_hypervolume(runs)
+        if _is_oracle(runs) or reference is None or mean is None or reference <= 0:
+            return "-"
+        return f"{mean / reference:.2f}"
+
+    return ("HV / Oracle", cell)
 REWARD_COLUMNS: list[Column] = [(key, _metric(key, "reward_alignment")) for key in ALIGNMENT_KEYS]
 FAIRNESS_COLUMNS: list[Column] = [
     ("welfare (GGF)", _fairness("welfare")),
@@ -222,7 +254,7 @@ def render(runs: Sequence[plot.Run], log_dir: str | Path, figures: Sequence[Path
         f"{len(runs)} runs (`results.json`) in {len(groups)} groups. Cells: mean ± sample std (ddof=1) over the "
         "group's n runs; `-`: no value (e.g. the Oracle learns no reward model); `(n=k)`: only k runs have a value.",
         "## Front quality (ground-truth teacher returns of the final members)",
-        table(groups, FRONT_COLUMNS),
+        table(groups, [*FRONT_COLUMNS, oracle_ratio_column(groups)]),
         "## Reward models (alignment of the learned rewards with the teachers' true utilities)",
         table(groups, REWARD_COLUMNS),
         "## Fairness (the fairest final member: highest Generalized Gini welfare of its teacher returns)",

@@ -178,9 +178,12 @@ def test_the_shipped_experiment_file_is_valid():
 
 
 # ---------------------------------------------------------------------- the report
-def write_run(run_dir: Path, algo: str, seed: int, hypervolume, sparsity, alignment, queries, wall_time_s) -> None:
+def write_run(
+    run_dir: Path, algo: str, seed: int, hypervolume, sparsity, alignment, queries, wall_time_s, eum=None
+) -> None:
     run_dir.mkdir(parents=True)
     results = {
+        "eum": eum,
         "env": ENV, "algo": algo, "seed": seed, "env_steps": 500, "queries_per_teacher": queries,
         "wall_time_s": wall_time_s, "teacher_names": ["A", "B"], "front": [[-10.0, -50.0], [-40.0, -12.0]],
         "hypervolume": hypervolume, "sparsity": sparsity, "reward_alignment": alignment,
@@ -207,17 +210,18 @@ def row(markdown: str, section: str, method: str) -> list[str]:
 
 def test_report_tables_hold_mean_and_sample_std_over_seeds(tmp_path, capsys):
     log = tmp_path / "logs"
-    write_run(log / "lemur" / f"{ENV}_1", "lemur", 0, 100.0, 2.0, alignment(0.5), {"A": 10, "B": 20}, 10.0)
-    write_run(log / "lemur" / f"{ENV}_2", "lemur", 1, 120.0, 4.0, alignment(0.7), {"A": 10, "B": 30}, 14.0)
-    write_run(log / "oracle" / f"{ENV}_1", "oracle", 0, 200.0, 5.0, None, {}, 8.0)
+    write_run(log / "lemur" / f"{ENV}_1", "lemur", 0, 100.0, 2.0, alignment(0.5), {"A": 10, "B": 20}, 10.0, -20.0)
+    write_run(log / "lemur" / f"{ENV}_2", "lemur", 1, 120.0, 4.0, alignment(0.7), {"A": 10, "B": 30}, 14.0, -22.0)
+    write_run(log / "oracle" / f"{ENV}_1", "oracle", 0, 200.0, 5.0, None, {}, 8.0, -30.0)
     write_run(log / "oracle" / f"{ENV}_2", "oracle", 1, 210.0, None, None, {}, 8.0)
     (log / "lemur" / f"{ENV}_3").mkdir()  # an unfinished run: no results.json, left out
 
     markdown = report.main([str(log)])
     assert capsys.readouterr().out == markdown == (log / "report.md").read_text()
     # hypervolume: mean 110, sample std sqrt((10^2 + 10^2) / 1) = 14.14; sparsity 3 ± 1.414; oracle: 205 ± 7.07
-    assert row(markdown, "Front quality", "lemur") == ["2", "110.0 ± 14.1", "3.000 ± 1.414"]
-    assert row(markdown, "Front quality", "oracle") == ["2", "205.0 ± 7.1", "5.000 (n=1)"]
+    # EUM: -20 and -22 (lemur), -30 and absent (oracle); HV / Oracle: 110 / 205 = 0.54
+    assert row(markdown, "Front quality", "lemur") == ["2", "110.0 ± 14.1", "3.000 ± 1.414", "-21.00 ± 1.41", "0.54"]
+    assert row(markdown, "Front quality", "oracle") == ["2", "205.0 ± 7.1", "5.000 (n=1)", "-30.00 (n=1)", "-"]
     assert row(markdown, "Reward models", "lemur") == [
         "2", "0.6000 ± 0.1414", "0.9000 ± 0.0000", "0.8000 ± 0.0000", "0.5000 ± 0.0000", "1.000 ± 0.000",
     ]  # fmt: skip
