@@ -32,7 +32,7 @@ from sb3_lemur.env_util import make_vec_env
 from sb3_lemur.metrics import per_state_correlations
 from sb3_lemur.preferences import ScriptedTeacher, TeacherPanel
 from sb3_lemur.preferences.query_sampling import UniformQuerySampler
-from sb3_lemur.preferences.segments import gather_segments, valid_segment_starts
+from sb3_lemur.preferences.segments import episode_ends, gather_segments, valid_segment_starts
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_models.config import RewardModelConfig
 
@@ -44,6 +44,8 @@ VARIANTS = {
     "pad_only": {"pad_terminations": True, "absorbing": False},
     "capped25": {"pad_terminations": True, "absorbing": True, "cap": 0.25},
     "capped10": {"pad_terminations": True, "absorbing": True, "cap": 0.10},
+    "minreal25": {"pad_terminations": True, "absorbing": True, "min_real": 25},
+    "minreal10": {"pad_terminations": True, "absorbing": True, "min_real": 10},
 }
 
 
@@ -69,6 +71,27 @@ class CappedPaddedSampler(UniformQuerySampler):
         )
         both = gather_segments(store, starts[choice], columns[choice], segment_length)
         return both[np.arange(n_pairs)], both[np.arange(n_pairs, n)]
+
+
+class MinRealPaddedSampler(UniformQuerySampler):
+    """Uniform segments over the full ones and the padded ones with at least ``min_real`` real steps.
+
+    :param min_real: the fewest real (not absorbing) steps a padded segment may hold
+    """
+
+    def __init__(self, min_real: int):
+        super().__init__(pad_terminations=True)
+        self.min_real = min_real
+
+    def sample_pairs(self, store, n_pairs, segment_length, rng, model=None):  # type: ignore[no-untyped-def]
+        starts, columns = valid_segment_starts(store, segment_length, True)
+        ends, _ = episode_ends(store)
+        real = np.minimum(ends[starts, columns] - starts + 1, segment_length)
+        keep = real >= min(self.min_real, segment_length)
+        starts, columns = starts[keep], columns[keep]
+        choice = rng.integers(0, len(starts), 2 * n_pairs)
+        both = gather_segments(store, starts[choice], columns[choice], segment_length)
+        return both[np.arange(n_pairs)], both[np.arange(n_pairs, 2 * n_pairs)]
 
 
 def fill(env_id: str, steps: int, seed: int) -> tuple[RelabelingReplayBuffer, np.ndarray]:
@@ -102,11 +125,12 @@ def run_variant(
     anchors = TEACHERS[args.env]
     teachers = TeacherPanel(ScriptedTeacher(name, w, seed=args.seed + i) for i, (name, w) in enumerate(anchors.items()))
     config = RewardModelConfig(learning_rate=args.lr, absorbing=variant["absorbing"])
-    sampler = (
-        CappedPaddedSampler(variant["cap"])
-        if "cap" in variant
-        else UniformQuerySampler(pad_terminations=variant["pad_terminations"])
-    )
+    if "cap" in variant:
+        sampler: UniformQuerySampler = CappedPaddedSampler(variant["cap"])
+    elif "min_real" in variant:
+        sampler = MinRealPaddedSampler(variant["min_real"])
+    else:
+        sampler = UniformQuerySampler(pad_terminations=variant["pad_terminations"])
     with tempfile.TemporaryDirectory() as data_dir:
         learner = PreferenceRewardLearner(
             teachers,

@@ -208,6 +208,8 @@ def oracle_ratio_column(groups: dict[tuple[str, str], list[plot.Run]]) -> Column
         return f"{mean / reference:.2f}"
 
     return ("HV / Oracle", cell)
+
+
 REWARD_COLUMNS: list[Column] = [(key, _metric(key, "reward_alignment")) for key in ALIGNMENT_KEYS]
 FAIRNESS_COLUMNS: list[Column] = [
     ("welfare (GGF)", _fairness("welfare")),

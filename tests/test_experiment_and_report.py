@@ -178,9 +178,7 @@ def test_the_shipped_experiment_file_is_valid():
 
 
 # ---------------------------------------------------------------------- the report
-def write_run(
-    run_dir: Path, algo: str, seed: int, hypervolume, sparsity, alignment, queries, wall_time_s, eum=None
-) -> None:
+def write_run(run_dir: Path, algo: str, seed: int, hypervolume, sparsity, alignment, queries, wall_time_s, eum=None) -> None:
     run_dir.mkdir(parents=True)
     results = {
         "eum": eum,
