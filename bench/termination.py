@@ -44,6 +44,7 @@ VARIANTS = {
     "pad_only": {"pad_terminations": True, "absorbing": False},
     "capped25": {"pad_terminations": True, "absorbing": True, "cap": 0.25},
     "capped10": {"pad_terminations": True, "absorbing": True, "cap": 0.10},
+    "constant": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "constant"},
     "minreal25": {"pad_terminations": True, "absorbing": True, "min_real": 25},
     "minreal10": {"pad_terminations": True, "absorbing": True, "min_real": 10},
 }
@@ -124,7 +125,9 @@ def run_variant(
 ) -> dict:
     anchors = TEACHERS[args.env]
     teachers = TeacherPanel(ScriptedTeacher(name, w, seed=args.seed + i) for i, (name, w) in enumerate(anchors.items()))
-    config = RewardModelConfig(learning_rate=args.lr, absorbing=variant["absorbing"])
+    config = RewardModelConfig(
+        learning_rate=args.lr, absorbing=variant["absorbing"], absorbing_reward=variant.get("absorbing_reward", "embedding")
+    )
     if "cap" in variant:
         sampler: UniformQuerySampler = CappedPaddedSampler(variant["cap"])
     elif "min_real" in variant:

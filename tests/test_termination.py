@@ -123,15 +123,28 @@ def test_teachers_score_absorbing_steps_as_zero_and_datasets_keep_the_mask(tmp_p
     np.testing.assert_array_equal(reopened.absorbing1, fell.absorbing)
 
 
-def test_absorbing_embedding_and_shifted_vector_reward(make_buffer, fill):
+@pytest.mark.parametrize("kind", ["weight_conditioned", "ensemble"])
+@pytest.mark.parametrize("absorbing_reward", ["embedding", "constant"])
+def test_absorbing_reward_and_shifted_vector_reward(absorbing_reward, kind):
     th.manual_seed(0)
-    model = TeacherRewardModel(2, 2, [0.5, 0.5], RewardModelConfig(hidden_sizes=[8]))
+    config = RewardModelConfig(hidden_sizes=[8], absorbing_reward=absorbing_reward, kind=kind)
+    model = TeacherRewardModel(2, 2, [0.5, 0.5], config)
+    with th.no_grad():  # a non-zero absorbing reward, so that the shift is visible
+        for name, parameter in model.named_parameters():
+            if "absorbing" in name:
+                parameter.copy_(th.linspace(-2.0, 1.0, parameter.numel()))
     obs, act = th.randn(2, 3, 2), th.randn(2, 3, 2)
     mask = th.tensor([[False, True, True], [False, False, False]])
-    # Padded steps take the learned embedding, whatever their arrays hold, and are worth absorbing_utility().
-    per_step = model.member_utilities(obs, act, obs, absorbing=mask)[0]
+    # Padded steps are worth absorbing_utility(), whatever their arrays hold; real steps are unchanged.
+    per_step = model.member_utilities(obs, act, obs, absorbing=mask).mean(0)
+    assert model.absorbing_utility().abs() > 0.1
     assert th.allclose(per_step[0, 1:], model.absorbing_utility().expand(2))
     assert th.allclose(per_step[1], model(obs[1], act[1], obs[1]))
+    garbage = obs.clone()
+    garbage[mask] = 1e3
+    assert th.allclose(model.member_utilities(garbage, act, garbage, absorbing=mask).mean(0), per_step)
+    # Segment returns (what Bradley-Terry compares) sum the same per-step values.
+    assert th.allclose(model.segment_returns(obs, act, obs, absorbing=mask).mean(0), per_step.sum(-1), atol=1e-6)
     # The vector reward is shifted so that the absorbing state is worth zero.
     vector = VectorRewardModel([model])
     flat_obs, flat_act = obs.reshape(-1, 2), act.reshape(-1, 2)
@@ -145,12 +158,37 @@ def test_absorbing_embedding_and_shifted_vector_reward(make_buffer, fill):
     assert th.allclose(VectorRewardModel([plain])(flat_obs, flat_act, flat_obs)[:, 0], plain(flat_obs, flat_act, flat_obs))
 
 
-def test_relabelling_cache_carries_the_shift_of_each_model_version(make_buffer, fill, tmp_path, one_torch_thread):
+def test_constant_absorbing_reward_is_its_own_parameter_and_survives_save_and_load(tmp_path):
+    from sb3_lemur.reward_models.vector_reward import load_teacher_model, save_teacher_model
+
+    model = TeacherRewardModel(2, 2, [0.3, 0.7], RewardModelConfig(hidden_sizes=[8], absorbing_reward="constant"))
+    names = [name for name, _ in model.named_parameters() if "absorbing" in name]
+    assert names == ["absorbing_output"] and model.absorbing_output.shape == (2,)  # one per native objective
+    with th.no_grad():
+        model.absorbing_output.copy_(th.tensor([1.0, -2.0]))
+    assert th.isclose(model.absorbing_utility(), th.tensor(0.3 - 1.4))  # anchor . output
+    save_teacher_model(model, tmp_path / "m.pt")
+    loaded = load_teacher_model(tmp_path / "m.pt")
+    assert loaded.config.absorbing_reward == "constant"
+    assert th.equal(loaded.absorbing_output, model.absorbing_output)
+    with pytest.raises(ValueError, match="absorbing_reward 'flag' is unknown"):
+        RewardModelConfig(absorbing_reward="flag")
+
+
+@pytest.mark.parametrize("absorbing_reward", ["embedding", "constant"])
+def test_relabelling_cache_carries_the_shift_of_each_model_version(
+    make_buffer, fill, tmp_path, one_torch_thread, absorbing_reward
+):
     buffer = make_buffer(300)
     fill(buffer, [7, 12, 3, 9], n_steps=300, truncated=False)
     teachers = TeacherPanel([ScriptedTeacher("A", [0.5, 0.5], seed=0)])
     learner = PreferenceRewardLearner(
-        teachers, buffer.observation_space, buffer.action_space, tmp_path, RewardModelConfig(hidden_sizes=[16]), 5
+        teachers,
+        buffer.observation_space,
+        buffer.action_space,
+        tmp_path,
+        RewardModelConfig(hidden_sizes=[16], absorbing_reward=absorbing_reward),
+        5,
     )
     buffer.set_reward_function(learner.vector_reward)
     buffer.weight = [1.0]

@@ -10,6 +10,7 @@ from sb3_lemur.sections import section
 MODEL_KINDS = ("weight_conditioned", "ensemble")
 CONDITIONINGS = ("anchor", "member_weight")
 LABEL_WEIGHTS = ("dirichlet", "anchor")
+ABSORBING_REWARDS = ("embedding", "constant")
 
 
 @section("reward_model")
@@ -41,6 +42,10 @@ class RewardModelConfig:
         embedding in place of the step's inputs) and shift the vector reward the policies optimise so that the absorbing
         state is worth zero; False is the earlier behaviour (no absorbing reward, no shift; padded steps, if any, count
         zero in the Bradley-Terry returns)
+    :param absorbing_reward: how the absorbing state's reward is parametrised (with ``absorbing``): ``"embedding"``
+        (a learned input vector fed through the model in place of a step's features: the absorbing state is a point of
+        the input space, starting at the mean state) or ``"constant"`` (a learned output of its own, the d native
+        objectives of the weight-conditioned kind or one scalar per ensemble head, which no real step shares)
     :param validation_fraction: share of each teacher's labels held out of training and scored after every epoch
         (validation loss and accuracy are logged per fit); 0 trains on every label
     :param early_stopping_patience: with a validation share, stop a fit once the validation loss has not improved for
@@ -61,6 +66,7 @@ class RewardModelConfig:
     epochs_first: int = 100
     epochs_update: int = 30
     absorbing: bool = True
+    absorbing_reward: str = "embedding"
     validation_fraction: float = 0.0
     early_stopping_patience: int = 0
 
@@ -71,6 +77,8 @@ class RewardModelConfig:
             raise ValueError(f"conditioning {self.conditioning!r} is unknown: use one of {list(CONDITIONINGS)}")
         if self.label_weights not in LABEL_WEIGHTS:
             raise ValueError(f"label_weights {self.label_weights!r} is unknown: use one of {list(LABEL_WEIGHTS)}")
+        if self.absorbing_reward not in ABSORBING_REWARDS:
+            raise ValueError(f"absorbing_reward {self.absorbing_reward!r} is unknown: use one of {list(ABSORBING_REWARDS)}")
         if self.kind == "ensemble" and self.conditioning != "anchor":
             raise ValueError("the ensemble reward model is unconditioned: set conditioning='anchor'")
         if self.kappa <= 0 or self.batch_size < 1 or self.learning_rate <= 0:

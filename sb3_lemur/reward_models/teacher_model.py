@@ -169,8 +169,11 @@ class TeacherRewardModel(StandardizedTransitionInputs):
         self.native_dim = len(anchor_array)
         self.register_buffer("anchor", th.as_tensor(anchor_array))
         features = self.input_dim
-        if self.config.absorbing:
+        if self.config.absorbing and self.config.absorbing_reward == "embedding":
             self.absorbing_embedding = nn.Parameter(th.zeros(features))
+        if self.config.absorbing and self.config.absorbing_reward == "constant":
+            outputs = self.native_dim if self.config.kind == "weight_conditioned" else self.config.ensemble_size
+            self.absorbing_output = nn.Parameter(th.zeros(outputs))
         if self.config.kind == "weight_conditioned":
             self.heads = nn.ModuleList([build_mlp(features + self.native_dim, self.config.hidden_sizes, self.native_dim)])
         else:
@@ -238,12 +241,28 @@ class TeacherRewardModel(StandardizedTransitionInputs):
             ``config.absorbing`` those steps are worth exactly zero
         """
         x = self.features(observations, actions, next_observations)
-        if absorbing is not None and self.config.absorbing:
+        if absorbing is not None and self._absorbing_as_input:
             x = th.where(absorbing.to(th.bool)[..., None], self.absorbing_embedding.to(x.dtype), x)
         utilities = self._utilities(x, conditioning, projection)
         if absorbing is not None and not self.config.absorbing:
             utilities = utilities.masked_fill(absorbing.to(th.bool), 0.0)
+        if absorbing is not None and self.config.absorbing and not self._absorbing_as_input:
+            constant = self._constant_absorbing_utilities(projection, utilities.dim(), utilities.dtype)
+            utilities = th.where(absorbing.to(th.bool), constant, utilities)
         return utilities
+
+    @property
+    def _absorbing_as_input(self) -> bool:
+        return self.config.absorbing and self.config.absorbing_reward == "embedding"
+
+    def _constant_absorbing_utilities(self, projection: th.Tensor | None, dims: int, dtype: th.dtype) -> th.Tensor:
+        """The ``"constant"`` absorbing reward as per-member utilities broadcastable to (K, ...) of ``dims`` dims."""
+        output = self.absorbing_output.to(dtype)
+        if not self.is_weight_conditioned:
+            return output.reshape(-1, *([1] * (dims - 1)))
+        if projection is None:
+            return (output @ self.anchor.to(dtype)).reshape(1)
+        return (projection.to(dtype) * output).sum(-1).unsqueeze(0)
 
     def _utilities(self, x: th.Tensor, conditioning: th.Tensor | None, projection: th.Tensor | None) -> th.Tensor:
         if not self.is_weight_conditioned:
@@ -259,9 +278,12 @@ class TeacherRewardModel(StandardizedTransitionInputs):
 
         :param conditioning: native-objective weights, (..., d); defaults to the anchor
         """
+        shape = () if conditioning is None else conditioning.shape[:-1]
         if not self.config.absorbing:
-            shape = () if conditioning is None else conditioning.shape[:-1]
             return th.zeros(shape, device=self.device)
+        if not self._absorbing_as_input:
+            constant = self._constant_absorbing_utilities(None, 1, self.anchor.dtype).mean(0)
+            return th.broadcast_to(constant, shape)
         x: th.Tensor = self.absorbing_embedding
         if conditioning is not None:
             x = th.broadcast_to(x, (*conditioning.shape[:-1], x.shape[-1]))
