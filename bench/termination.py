@@ -7,11 +7,15 @@ the per-state Spearman correlation.
 
     python bench/termination.py [--queries 300] [--variants absorbing,today]
 
-Variants: ``absorbing`` (the defaults: segments padded after a termination, a learned absorbing reward, the vector
+Variants: ``absorbing`` (the defaults: segments padded after a termination, at most 35 % of the queried ones
+(``max_padded_share``), a learned constant absorbing reward (``reward_model.absorbing_reward: constant``), the vector
 reward shifted so that the absorbing state is worth zero), ``today`` (``pad_terminations=False``,
-``reward_model.absorbing=False``: the earlier behaviour), ``pad_only`` (padded segments, padded steps fixed at zero
-learned reward, no learned absorbing reward), ``capped25`` / ``capped10`` (the defaults, but only 25 % / 10 % of the
-queried segments padded: a bench-only sampler, :class:`CappedPaddedSampler`, not a library option). Data: a
+``reward_model.absorbing=False``: the behaviour before issue 15), ``embedding`` (the defaults before: uniform padded
+segments, the absorbing reward as a learned input embedding), ``constant`` (uniform padded segments, constant absorbing
+reward), ``pad_only`` (padded segments, padded steps fixed at zero learned reward, no learned absorbing reward), and
+bench-only samplers: ``capped25`` / ``capped10`` and ``constant_capped35/25/10`` (exactly 35 / 25 / 10 % of the queried
+segments padded, :class:`CappedPaddedSampler`; with the embedding or the constant), ``minreal25`` / ``minreal10``
+(padded segments need at least 25 / 10 real steps, :class:`MinRealPaddedSampler`). Data: a
 pre-training-like mix, each episode played with Gaussian actions of a scale drawn from {0, 0.1, 0.3, 1} (episodes of
 about 15 to 200 steps, every one ending in a fall).
 Prints one JSON object on its last line.
@@ -39,14 +43,20 @@ from sb3_lemur.reward_models.config import RewardModelConfig
 TEACHERS = {"mo-hopper-v5": {"A": [0.8, 0.1, 0.1], "B": [0.3, 0.5, 0.2]}}  # zoo_configs/lemur.yml
 ACTION_SCALES = (0.0, 0.1, 0.3, 1.0)
 VARIANTS = {
-    "absorbing": {"pad_terminations": True, "absorbing": True},
+    # the defaults: padded segments (at most 35 % of the queried ones), a learned constant absorbing reward, shifted
+    "absorbing": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "constant", "max_padded_share": 0.35},
     "today": {"pad_terminations": False, "absorbing": False},
-    "pad_only": {"pad_terminations": True, "absorbing": False},
-    "capped25": {"pad_terminations": True, "absorbing": True, "cap": 0.25},
-    "capped10": {"pad_terminations": True, "absorbing": True, "cap": 0.10},
+    # the defaults before: uniform padded segments and the absorbing reward as a learned input embedding
+    "embedding": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "embedding"},
     "constant": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "constant"},
-    "minreal25": {"pad_terminations": True, "absorbing": True, "min_real": 25},
-    "minreal10": {"pad_terminations": True, "absorbing": True, "min_real": 10},
+    "pad_only": {"pad_terminations": True, "absorbing": False},
+    "capped25": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "embedding", "cap": 0.25},
+    "capped10": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "embedding", "cap": 0.10},
+    "constant_capped35": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "constant", "cap": 0.35},
+    "constant_capped25": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "constant", "cap": 0.25},
+    "constant_capped10": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "constant", "cap": 0.10},
+    "minreal25": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "embedding", "min_real": 25},
+    "minreal10": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "embedding", "min_real": 10},
 }
 
 
@@ -126,14 +136,14 @@ def run_variant(
     anchors = TEACHERS[args.env]
     teachers = TeacherPanel(ScriptedTeacher(name, w, seed=args.seed + i) for i, (name, w) in enumerate(anchors.items()))
     config = RewardModelConfig(
-        learning_rate=args.lr, absorbing=variant["absorbing"], absorbing_reward=variant.get("absorbing_reward", "embedding")
+        learning_rate=args.lr, absorbing=variant["absorbing"], absorbing_reward=variant.get("absorbing_reward", "constant")
     )
     if "cap" in variant:
         sampler: UniformQuerySampler = CappedPaddedSampler(variant["cap"])
     elif "min_real" in variant:
         sampler = MinRealPaddedSampler(variant["min_real"])
     else:
-        sampler = UniformQuerySampler(pad_terminations=variant["pad_terminations"])
+        sampler = UniformQuerySampler(variant["pad_terminations"], variant.get("max_padded_share"))
     with tempfile.TemporaryDirectory() as data_dir:
         learner = PreferenceRewardLearner(
             teachers,

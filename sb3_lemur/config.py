@@ -146,6 +146,9 @@ class LemurConfig:
     :param pad_terminations: segments may end in termination, padded with the absorbing state (teachers see falls); False
         keeps only segments of H real steps inside one episode (the earlier behaviour; with ``reward_model.absorbing:
         false`` it is exactly the earlier pipeline)
+    :param max_padded_share: with ``pad_terminations``, at most this expected share of the queried segments ends in a
+        termination (None: as many as a uniform draw gives); padded queries teach the level of the reward (surviving
+        against falling) and full ones its ranking among live states, see README, "Episodes that end early"
     :param queries_per_session: M, queries per teacher per feedback session
     :param total_queries: query budget per teacher (sessions stop when it is spent); the default is the paper's 3900 =
         13 sessions of M = 300
@@ -172,6 +175,7 @@ class LemurConfig:
     buffer_size: int = 1_000_000
     segment_length: int = 50
     pad_terminations: bool = True
+    max_padded_share: float | None = 0.35
     queries_per_session: int = 300
     total_queries: int = 3_900
     feedback_interval: int = 60_000
@@ -308,6 +312,23 @@ def _build(cls: type, values: Any, where: str) -> Any:
         raise ConfigError(f"{where}: {' '.join(str(error).split())}") from None
 
 
+def saved_run_config(values: dict[str, Any]) -> dict[str, Any]:
+    """A run's saved config (``config.yml``, a checkpoint's state: complete dicts) with the values it ran with for keys
+    added since it was written, so that it resumes as it ran: ``reward_model.absorbing_reward: embedding`` and
+    ``max_padded_share: null`` (the behaviour before they existed).
+
+    :param values: the saved nested dict
+    """
+    if not isinstance(values, dict):
+        return values
+    values = copy.deepcopy(values)
+    values.setdefault("max_padded_share", None)
+    reward_model = values.get("reward_model")
+    if isinstance(reward_model, dict):
+        reward_model.setdefault("absorbing_reward", "embedding")
+    return values
+
+
 def parse_config(values: dict[str, Any], where: str = "config") -> LemurConfig:
     """Validate a nested dict into a :class:`LemurConfig`.
 
@@ -365,6 +386,10 @@ def _validate(config: LemurConfig, where: str) -> None:
                 check_weight(entry[1], len(teacher.weights), name=f"teacher {teacher.name!r} scheduled weights")
         except ValueError as error:
             raise ConfigError(f"{where}: {error}") from None
+    if config.max_padded_share is not None and not 0.0 <= config.max_padded_share <= 1.0:
+        raise ConfigError(
+            f"{where}: max_padded_share is a share in [0, 1] (or null for no cap), got {config.max_padded_share}"
+        )
     if config.segment_length > config.buffer_size:
         raise ConfigError(f"{where}: segment_length {config.segment_length} exceeds buffer_size {config.buffer_size}")
     if not any(t.start_step == 0 for t in config.teachers):

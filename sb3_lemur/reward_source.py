@@ -330,7 +330,10 @@ def preference_source(
     learner = learner_class(
         panel, lemur.env.observation_space, lemur.env.action_space, Path(lemur.run_dir) / "preferences",
         config.reward_model, config.segment_length,
-        make_query_sampler(config.query_sampler, pad_terminations=lemur.pad_terminations()), seed=lemur.seed,
+        make_query_sampler(
+            config.query_sampler, pad_terminations=lemur.pad_terminations(), max_padded_share=config.max_padded_share
+        ),
+        seed=lemur.seed,
         **learner_kwargs,
     )  # fmt: skip
     return PreferenceRewardSource(learner, config.queries_per_session, config.total_queries, config.human.refit_labels)

@@ -26,7 +26,7 @@ from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 
 from sb3_lemur.atomic_io import CorruptCheckpointError, commit_directory, verify_directory
 from sb3_lemur.buffers import RelabelingReplayBuffer
-from sb3_lemur.config import ConfigError, parse_config
+from sb3_lemur.config import ConfigError, parse_config, saved_run_config
 from sb3_lemur.csv_logging import drop_rows_after
 from sb3_lemur.exploration import KNNStateEntropyReward
 from sb3_lemur.metrics.alignment import reward_alignment
@@ -296,7 +296,7 @@ def restore_checkpoint(
             "sb3_lemur.algorithms.load_run(run_dir) (or python -m sb3_lemur.train --resume)"
         )
     drop_lost_progress(run_dir, checkpoint, state)
-    config = parse_config(state["config"], where=f"{checkpoint / STATE_FILE}")
+    config = parse_config(saved_run_config(state["config"]), where=f"{checkpoint / STATE_FILE}")
     run = cls(
         state["env_id"], config, run_dir, state["seed"], state["oracle"], log_formats=log_formats, verbose=verbose,
         algo=algo,

@@ -22,7 +22,7 @@ import yaml
 import sb3_lemur.baselines  # noqa: F401  (an entry point: the baselines' config sections are registered before parsing)
 from sb3_lemur.algorithms import ALGOS, algorithm_class, load_run
 from sb3_lemur.atomic_io import write_atomically
-from sb3_lemur.config import ConfigError, available_algos, load_zoo_config, parse_config
+from sb3_lemur.config import ConfigError, available_algos, load_zoo_config, parse_config, saved_run_config
 from sb3_lemur.lemur import LEMUR
 from sb3_lemur.run_store import ARGS_FILE, CHECKPOINT, CONFIG_FILE, RESULTS_FILE, drop_lost_progress, next_run_dir
 from sb3_lemur.safe_paths import path_under
@@ -115,7 +115,7 @@ def _resume(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
             raise ConfigError(
                 f"--resume {run_dir}: it has no checkpoint and its {CONFIG_FILE} is unreadable ({error})"
             ) from None
-        config = parse_config(saved_config, where=f"{run_dir / CONFIG_FILE}")
+        config = parse_config(saved_run_config(saved_config), where=f"{run_dir / CONFIG_FILE}")
         drop_lost_progress(run_dir, run_dir / CHECKPOINT, {"num_timesteps": 0, "has_population": False})
         lemur = algorithm_class(saved["algo"])(
             saved["env"], config, run_dir, seed=saved["seed"], algo=saved["algo"], verbose=args.verbose

@@ -100,6 +100,25 @@ def test_pad_terminations_false_keeps_only_full_segments(make_buffer, fill):
     assert not first.absorbing.any() and not second.absorbing.any()
 
 
+def test_max_padded_share_caps_the_padded_segments_and_only_when_above_it(make_buffer, fill):
+    buffer = make_buffer(400)
+    fill(buffer, [3, 2, 6, 3, 2, 12, 3, 2, 9, 3] * 3, truncated=False)  # mostly falls shorter than H = 4
+    starts, env_indices = valid_segment_starts(buffer, 4)
+    natural = float(np.mean([buffer.episode_ids[s, e] != buffer.episode_ids[s + 3, e] for s, e in zip(starts, env_indices)]))
+    assert natural > 0.5
+    batch = sample_segments(buffer, 4000, 4, np.random.default_rng(0), max_padded_share=0.2)
+    assert abs(batch.absorbing.any(axis=1).mean() - 0.2) < 0.03
+    # Below the cap the draw is the uniform one, segment for segment.
+    capped = sample_segments(buffer, 500, 4, np.random.default_rng(1), max_padded_share=0.9)
+    uniform = sample_segments(buffer, 500, 4, np.random.default_rng(1))
+    np.testing.assert_array_equal(capped.starts, uniform.starts)
+    # Full segments are never short of a kind: a share of 0 queries full segments only; the samplers pass it on.
+    first, second = UniformQuerySampler(max_padded_share=0.0).sample_pairs(buffer, 200, 4, np.random.default_rng(2))
+    assert not first.absorbing.any() and not second.absorbing.any()
+    with pytest.raises(ValueError, match="max_padded_share is a share in"):
+        UniformQuerySampler(max_padded_share=1.5)
+
+
 def _segments(utilities: np.ndarray, absorbing: np.ndarray) -> SegmentBatch:
     """Segments of (B, H) per-step native rewards [u, u] (obs are step counters)."""
     n, horizon = utilities.shape

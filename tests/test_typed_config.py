@@ -368,8 +368,14 @@ def test_a_config_yml_saved_before_typed_configs_still_loads_and_resumes(tmp_pat
             "no_plots": True, "verbose": 0, "host": None, "port": None, "run_dir": str(run_dir)}  # fmt: skip
     (run_dir / "args.yml").write_text(yaml.safe_dump(args, sort_keys=False))
     lemur, resumed_dir, target = setup(build_parser().parse_args(["--resume", str(run_dir), "--verbose", "0"]))
+    # It resumes as it ran: keys added since it was written take the values it ran with (saved_run_config).
+    as_it_ran = dataclasses.replace(
+        expected,
+        max_padded_share=None,
+        reward_model=dataclasses.replace(expected.reward_model, absorbing_reward="embedding"),
+    )
     try:
-        assert resumed_dir == run_dir and target == 6000 and lemur.config == expected
+        assert resumed_dir == run_dir and target == 6000 and lemur.config == as_it_ran
         assert lemur.config.moral == MORALConfig() and lemur.config.envelope == EnvelopeConfig()
     finally:
         lemur.close()

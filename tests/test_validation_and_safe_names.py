@@ -49,6 +49,7 @@ def cli_cases(tmp_path: Path) -> list[tuple[list[str], str]]:
         (["-conf", str(not_a_mapping)], "the block of 'mo-two-goal-point-v0' must be a mapping"),
         (["-params", "segment_length:500"], "segment_length 500 is longer than mo-two-goal-point-v0's episodes"),
         (["-params", "queries_per_session:0"], "queries_per_session must be >= 1"),
+        (["-params", "max_padded_share:1.5"], "max_padded_share is a share in [0, 1] (or null for no cap), got 1.5"),
         (["-params", "member.batch_size:0"], "member.batch_size must be >= 1"),
         (["-params", "buffer_size:0"], "buffer_size must be >= 1"),
         (["-params", "population.pop_size:three"], "population.pop_size must be an integer >= 1, got 'three'"),

@@ -29,10 +29,15 @@ class UniformQuerySampler:
 
     :param pad_terminations: segments may end in termination, padded with the absorbing state (see
         :mod:`sb3_lemur.preferences.segments`); False keeps only segments of H real steps (the earlier behaviour)
+    :param max_padded_share: at most this expected share of the queried segments ends in a termination (None: as
+        the uniform draw gives them), see :func:`~sb3_lemur.preferences.segments.sample_segments`
     """
 
-    def __init__(self, pad_terminations: bool = True):
+    def __init__(self, pad_terminations: bool = True, max_padded_share: float | None = None):
         self.pad_terminations = bool(pad_terminations)
+        if max_padded_share is not None and not 0.0 <= max_padded_share <= 1.0:
+            raise ValueError(f"max_padded_share is a share in [0, 1] or None, got {max_padded_share}")
+        self.max_padded_share = max_padded_share
 
     def sample_pairs(
         self,
@@ -48,7 +53,7 @@ class UniformQuerySampler:
         :param rng: the run's generator
         :param model: unused
         """
-        both = sample_segments(store, 2 * n_pairs, segment_length, rng, self.pad_terminations)
+        both = sample_segments(store, 2 * n_pairs, segment_length, rng, self.pad_terminations, self.max_padded_share)
         return both[np.arange(n_pairs)], both[np.arange(n_pairs, 2 * n_pairs)]
 
 
@@ -76,17 +81,23 @@ class EntropyQuerySampler:
     :param n_conditionings: Dirichlet draws for the weight-conditioned model
     :param chunk_size: candidate pairs scored per forward pass (bounds memory)
     :param pad_terminations: as for :class:`UniformQuerySampler`
+    :param max_padded_share: as for :class:`UniformQuerySampler` (the candidate pool is drawn with it)
     """
 
     def __init__(
-        self, pool_multiplier: int = 10, n_conditionings: int = 8, chunk_size: int = 1024, pad_terminations: bool = True
+        self,
+        pool_multiplier: int = 10,
+        n_conditionings: int = 8,
+        chunk_size: int = 1024,
+        pad_terminations: bool = True,
+        max_padded_share: float | None = None,
     ):
         if pool_multiplier < 1:
             raise ValueError(f"pool_multiplier must be >= 1, got {pool_multiplier}")
         self.pool_multiplier = pool_multiplier
         self.n_conditionings = n_conditionings
         self.chunk_size = chunk_size
-        self._uniform = UniformQuerySampler(pad_terminations)
+        self._uniform = UniformQuerySampler(pad_terminations, max_padded_share)
 
     def scores(
         self, model: TeacherRewardModel, first: SegmentBatch, second: SegmentBatch, rng: np.random.Generator

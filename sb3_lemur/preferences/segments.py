@@ -198,15 +198,25 @@ def gather_segments(store: EpisodeStore, starts: np.ndarray, env_indices: np.nda
 
 
 def sample_segments(
-    store: EpisodeStore, n_segments: int, segment_length: int, rng: np.random.Generator, pad_terminations: bool = True
+    store: EpisodeStore,
+    n_segments: int,
+    segment_length: int,
+    rng: np.random.Generator,
+    pad_terminations: bool = True,
+    max_padded_share: float | None = None,
 ) -> SegmentBatch:
     """Draw ``n_segments`` segments uniformly over all valid starts of the buffer.
+
+    With ``max_padded_share`` q, each segment is padded (ends in a termination) with probability min(p, q), p the
+    share of padded segments among all valid ones, and is drawn uniformly within its kind: the uniform draw when
+    p <= q, fewer padded segments otherwise.
 
     :param store: the replay buffer
     :param n_segments: B
     :param segment_length: H
     :param rng: the run's numpy generator
     :param pad_terminations: allow segments that end in termination, padded with the absorbing state
+    :param max_padded_share: at most this expected share of the segments is padded (None: no cap)
     :raises ValueError: when no valid segment exists (no stored episode holds H transitions or terminated)
     """
     starts, env_indices = valid_segment_starts(store, segment_length, pad_terminations)
@@ -217,4 +227,16 @@ def sample_segments(
             "collect longer episodes first"
         )
     choice = rng.integers(0, len(starts), size=n_segments)
+    if pad_terminations and max_padded_share is not None:
+        ends, _ = episode_ends(store)
+        padded = starts + segment_length - 1 > ends[starts, env_indices]
+        share = float(padded.mean())
+        if 0.0 < share < 1.0 and share > max_padded_share:
+            padded_rows, full_rows = np.flatnonzero(padded), np.flatnonzero(~padded)
+            from_padded = rng.random(n_segments) < max_padded_share
+            choice = np.where(
+                from_padded,
+                padded_rows[rng.integers(0, len(padded_rows), n_segments)],
+                full_rows[rng.integers(0, len(full_rows), n_segments)],
+            )
     return gather_segments(store, starts[choice], env_indices[choice], segment_length)

@@ -66,7 +66,7 @@ class RewardModelConfig:
     epochs_first: int = 100
     epochs_update: int = 30
     absorbing: bool = True
-    absorbing_reward: str = "embedding"
+    absorbing_reward: str = "constant"
     validation_fraction: float = 0.0
     early_stopping_patience: int = 0
 

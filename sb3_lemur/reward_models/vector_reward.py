@@ -204,8 +204,9 @@ def load_teacher_model(
                 f"reward model of teacher {name!r} in {path} was trained on {label} size {saved}, "
                 f"but the env has {expected}: load it with the env it was trained on"
             )
-    # Files written before the absorbing state existed hold a model without one.
-    config = {"absorbing": False, **payload["config"]}
+    # Files written before the absorbing state existed hold a model without one; those written before its
+    # parametrisation could be chosen hold the input embedding.
+    config = {"absorbing": False, "absorbing_reward": "embedding", **payload["config"]}
     model = TeacherRewardModel(
         payload["obs_dim"],
         payload["action_dim"],
