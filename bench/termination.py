@@ -30,6 +30,7 @@ import time
 
 import numpy as np
 import torch as th
+from scipy.stats import spearmanr
 
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.env_util import make_vec_env
@@ -42,6 +43,7 @@ from sb3_lemur.reward_models.config import RewardModelConfig
 
 TEACHERS = {"mo-hopper-v5": {"A": [0.8, 0.1, 0.1], "B": [0.3, 0.5, 0.2]}}  # zoo_configs/lemur.yml
 ACTION_SCALES = (0.0, 0.1, 0.3, 1.0)
+NEAR_END = 20  # held-out steps this close to their episode's end (a fall) are scored apart
 VARIANTS = {
     # the defaults: padded segments (at most 35 % of the queried ones), a learned constant absorbing reward, shifted
     "absorbing": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "constant", "max_padded_share": 0.35},
@@ -164,11 +166,21 @@ def run_variant(
     obs, act, nxt = (th.as_tensor(a[:n, 0]) for a in (heldout.observations, heldout.actions, heldout.next_observations))
     with th.no_grad():
         predicted = learner.vector_reward(obs, act, nxt).numpy()
+    # Steps from each held-out transition to the end of its episode (every episode of this data ends in a fall):
+    # the Spearman of the states far from a fall against those in its last NEAR_END steps.
+    dones = heldout.dones[:n, 0] > 0
+    to_end = np.zeros(n, dtype=np.int64)
+    for t in range(n - 2, -1, -1):
+        to_end[t] = 0 if dones[t] else to_end[t + 1] + 1
+    near = to_end < NEAR_END
     per_teacher = {}
     for j, name in enumerate(learner.teacher_names):
         true = heldout.native_rewards[:n, 0] @ np.asarray(anchors[name])
         per_teacher[name] = {
             **per_state_correlations(predicted[:, j], true),
+            "spearman_far_from_fall": float(spearmanr(predicted[~near, j], true[~near]).statistic),
+            "spearman_near_fall": float(spearmanr(predicted[near, j], true[near]).statistic),
+            "near_fall_share": float(near.mean()),
             "sign_agreement": float(np.mean(np.sign(predicted[:, j]) == np.sign(true))),
             "learned_mean": float(predicted[:, j].mean()),
             "learned_negative_fraction": float((predicted[:, j] < 0).mean()),
@@ -179,6 +191,8 @@ def run_variant(
     return {
         "sign_agreement": float(np.mean([v["sign_agreement"] for v in per_teacher.values()])),
         "spearman": float(np.mean([v["spearman"] for v in per_teacher.values()])),
+        "spearman_far_from_fall": float(np.mean([v["spearman_far_from_fall"] for v in per_teacher.values()])),
+        "spearman_near_fall": float(np.mean([v["spearman_near_fall"] for v in per_teacher.values()])),
         "padded_segment_fraction": padded,
         "fit_seconds": fit_seconds,
         "per_teacher": per_teacher,
