@@ -8,8 +8,9 @@ from typing import Any, cast
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from stable_baselines3.common.utils import get_device
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_lemur.reward_models.base import TransitionReward
@@ -96,8 +97,11 @@ class RelabelingReplayBuffer(ReplayBuffer):
         if value is None:  # sampling from the storage itself needs a one-dimensional reward (members use views)
             self._weight = None
             return
-        expected = None if self.reward_function is None else self.reward_function.reward_dim
-        self._weight = check_weight(value, expected, name="weight")
+        self._weight = check_weight(value, self.reward_dim_expected(), name="weight")
+
+    def reward_dim_expected(self) -> int | None:
+        """m, the length a sampling weight must have (None until a reward function is attached)."""
+        return None if self.reward_function is None else self.reward_function.reward_dim
 
     @property
     def reward_dim(self) -> int:
@@ -338,23 +342,28 @@ class RelabelingReplayBuffer(ReplayBuffer):
 class MemberBufferView(ReplayBuffer):
     """One population member's view of a shared :class:`RelabelingReplayBuffer`: it holds a weight and nothing else.
 
-    It is a ``ReplayBuffer`` (SB3 checks that), adds to and samples from the shared storage, and exposes the storage's
-    arrays and counters read-only through attribute forwarding, so no array is copied.
+    It is a ``ReplayBuffer`` (SB3 checks that): SB3's ``BaseBuffer`` initialiser records the storage's spaces, shapes,
+    capacity and column count (no array is allocated), and everything that changes as the storage fills (its arrays,
+    ``pos``, ``full``, the device) is read from the storage through the properties below, so no array is copied and
+    every member sees every transition. ``add`` writes into the storage; ``sample`` is SB3's, drawing rows as SB3
+    does, with :meth:`_get_samples` scalarising the storage's current vector rewards with this view's weight.
 
     :param storage: the shared buffer
     :param weight: the member's scalarisation weight
     """
 
+    _bound = False  # True once the view is tied to its storage: from then on its counters cannot be written
+
     def __init__(self, storage: RelabelingReplayBuffer, weight: Sequence[float] | np.ndarray):
-        # Deliberately no super().__init__(): that would allocate a second storage.
         self.storage = storage
+        # ReplayBuffer's own initialiser would allocate a second storage: only BaseBuffer's is run.
+        BaseBuffer.__init__(
+            self, storage.buffer_size, storage.observation_space, storage.action_space, storage.device, storage.n_envs
+        )
+        self._bound = True
         self.weight = weight
 
-    def __getattr__(self, name: str) -> Any:
-        if name == "storage":
-            raise AttributeError(name)
-        return getattr(self.storage, name)
-
+    # ------------------------------------------------------------------ the member's weight
     @property
     def weight(self) -> np.ndarray:
         """The member's scalarisation weight; PSA moves it, the storage's cache stays valid."""
@@ -362,20 +371,143 @@ class MemberBufferView(ReplayBuffer):
 
     @weight.setter
     def weight(self, value: Sequence[float] | np.ndarray) -> None:
-        expected = None if self.storage.reward_function is None else self.storage.reward_function.reward_dim
-        self._weight = check_weight(value, expected, name="member weight")
+        self._weight = check_weight(value, self.storage.reward_dim_expected(), name="member weight")
 
+    # ------------------------------------------------------------------ the storage's counters and device
+    def _refuse(self, name: str) -> None:
+        # BaseBuffer's initialiser writes the counters of an empty buffer; a view's are its storage's (which may hold
+        # data already), so those writes are dropped, and any later one is a mistake.
+        if self._bound:
+            raise AttributeError(f"a member's buffer view cannot set the shared storage's {name!r}: set it on the storage")
+
+    @property
+    def pos(self) -> int:
+        """The storage's next write position."""
+        return self.storage.pos
+
+    @pos.setter
+    def pos(self, value: int) -> None:
+        self._refuse("pos")
+
+    @property
+    def full(self) -> bool:
+        """Whether the storage has wrapped around."""
+        return self.storage.full
+
+    @full.setter
+    def full(self, value: bool) -> None:
+        self._refuse("full")
+
+    @property
+    def device(self) -> th.device:
+        """The storage's device (where sampled tensors are made)."""
+        return self.storage.device
+
+    @device.setter
+    def device(self, value: th.device | str) -> None:
+        # SB3's load_replay_buffer moves a loaded buffer to the algorithm's device: the storage is what samples.
+        self.storage.device = get_device(value)
+
+    @property
+    def optimize_memory_usage(self) -> bool:  # type: ignore[override]  # read-only: the storage's
+        """Always False (segments need ``next_observations``)."""
+        return self.storage.optimize_memory_usage
+
+    @property
+    def handle_timeout_termination(self) -> bool:  # type: ignore[override]  # read-only: the storage's
+        """Whether timeouts are stored apart from terminations (as SB3)."""
+        return self.storage.handle_timeout_termination
+
+    @property
+    def scalarization(self) -> str:
+        """The storage's scalarisation of the vector reward (``"ws"`` or ``"tchebycheff"``)."""
+        return self.storage.scalarization
+
+    @property
+    def reward_function(self) -> TransitionReward | None:
+        """The storage's vector reward."""
+        return self.storage.reward_function
+
+    # ------------------------------------------------------------------ the storage's arrays (shared, never copied)
+    @property
+    def observations(self) -> np.ndarray:  # type: ignore[override]  # read-only: the storage's
+        """(buffer_size, n_envs, *obs_shape) observations."""
+        return self.storage.observations
+
+    @property
+    def next_observations(self) -> np.ndarray:  # type: ignore[override]  # read-only: the storage's
+        """(buffer_size, n_envs, *obs_shape) next observations."""
+        return self.storage.next_observations
+
+    @property
+    def actions(self) -> np.ndarray:  # type: ignore[override]  # read-only: the storage's
+        """(buffer_size, n_envs, action_dim) actions."""
+        return self.storage.actions
+
+    @property
+    def rewards(self) -> np.ndarray:  # type: ignore[override]  # read-only: the storage's
+        """(buffer_size, n_envs) zeros: the env's scalar reward is never stored."""
+        return self.storage.rewards
+
+    @property
+    def dones(self) -> np.ndarray:  # type: ignore[override]  # read-only: the storage's
+        """(buffer_size, n_envs) episode ends."""
+        return self.storage.dones
+
+    @property
+    def timeouts(self) -> np.ndarray:  # type: ignore[override]  # read-only: the storage's
+        """(buffer_size, n_envs) episode ends by truncation."""
+        return self.storage.timeouts
+
+    @property
+    def native_rewards(self) -> np.ndarray:
+        """(buffer_size, n_envs, d) ground truth, for teachers and evaluation only."""
+        return self.storage.native_rewards
+
+    @property
+    def episode_ids(self) -> np.ndarray:
+        """(buffer_size, n_envs) episode ids."""
+        return self.storage.episode_ids
+
+    @property
+    def reward_cache(self) -> np.ndarray:
+        """(buffer_size, n_envs, m) cached learned vector rewards."""
+        return self.storage.reward_cache
+
+    @property
+    def cache_versions(self) -> np.ndarray:
+        """(buffer_size, n_envs) reward version of each cache entry."""
+        return self.storage.cache_versions
+
+    # ------------------------------------------------------------------ storage and sampling, through the storage
     def add(self, *args: Any, **kwargs: Any) -> None:
         self.storage.add(*args, **kwargs)
 
-    def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
-        return self.storage.sample_weighted(batch_size, self._weight, env)
-
-    def size(self) -> int:
-        return self.storage.size()
+    def extend(self, *args: Any, **kwargs: Any) -> None:
+        self.storage.extend(*args, **kwargs)
 
     def reset(self) -> None:
         self.storage.reset()
 
-    def extend(self, *args: Any, **kwargs: Any) -> None:
-        self.storage.extend(*args, **kwargs)
+    def size(self) -> int:
+        return self.storage.size()
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        env_inds = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # noqa: NPY002  (as SB3)
+        return self.storage.samples_at(batch_inds, env_inds, self._weight, env)
+
+    def vector_rewards(
+        self, batch_inds: np.ndarray, env_inds: np.ndarray, member_weight: np.ndarray | None = None
+    ) -> th.Tensor:
+        """The storage's :meth:`RelabelingReplayBuffer.vector_rewards`."""
+        return self.storage.vector_rewards(batch_inds, env_inds, member_weight)
+
+    def sample_positions(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+        """The storage's :meth:`RelabelingReplayBuffer.sample_positions`."""
+        return self.storage.sample_positions(batch_size)
+
+    def transitions_at(
+        self, batch_inds: np.ndarray, env_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """The storage's :meth:`RelabelingReplayBuffer.transitions_at`."""
+        return self.storage.transitions_at(batch_inds, env_inds, env)

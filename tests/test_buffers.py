@@ -300,6 +300,61 @@ def test_views_allocate_no_storage(make_buffer, counting_reward):
     assert buffer.observations.nbytes >= 800_000  # so a copy of any storage array would have shown
 
 
+def test_a_view_holds_a_weight_and_reads_the_storage_counters(make_buffer, fill, counting_reward):
+    buffer = make_buffer(100_000, n_envs=2, reward_function=counting_reward(1.0))
+    view = buffer.view([0.4, 0.6])
+    # Rows per column, as SB3 counts them (100_000 transitions over 2 columns).
+    assert (
+        (view.buffer_size, view.n_envs, view.obs_shape, view.action_dim)
+        == (50_000, 2, (2,), 2)
+        == (buffer.buffer_size, buffer.n_envs, buffer.obs_shape, buffer.action_dim)
+    )
+    assert view.observation_space is buffer.observation_space and view.action_space is buffer.action_space
+    # Nothing of the storage's size lives in the view: its only array is the weight.
+    arrays = {name: value for name, value in vars(view).items() if isinstance(value, np.ndarray)}
+    assert list(arrays) == ["_weight"], list(arrays)
+    assert "observations" not in vars(view) and view.observations is buffer.observations
+    fill(buffer, [[3], [3]], n_steps=7)
+    assert (view.pos, view.full, view.size()) == (7, False, 7)
+    with pytest.raises(AttributeError, match="shared storage's 'pos'"):
+        view.pos = 0
+    with pytest.raises(AttributeError, match="shared storage's 'full'"):
+        view.full = True
+    assert buffer.pos == 7 and not buffer.full
+    view.device = "cpu"  # as SB3's load_replay_buffer does: it moves the storage, which makes the tensors
+    assert view.device == buffer.device == th.device("cpu")
+    assert view.handle_timeout_termination is buffer.handle_timeout_termination and not view.optimize_memory_usage
+
+
+def test_sac_learns_through_a_view_of_the_shared_storage(tmp_path, counting_reward, one_torch_thread):
+    reward = counting_reward(1.0)
+    first = sac(make_vec_env(TWO_GOAL_POINT_ID, n_envs=1, seed=0), reward)
+    first.learn(80)
+    storage = first.replay_buffer
+    assert isinstance(storage, RelabelingReplayBuffer) and storage.pos == 80
+    weight = np.array([0.9, 0.1], dtype=np.float32)
+    second = sac(make_vec_env(TWO_GOAL_POINT_ID, n_envs=1, seed=1), reward, weight=weight)
+    second.replay_buffer = view = storage.view(weight)
+    before = parameters(second)
+    rows = reward.rows
+    second.learn(70)  # its own 70 steps: 50 before learning starts, then updates on batches of the shared storage
+    assert storage.pos == 150 and view.pos == 150  # the member's transitions went into the shared storage
+    assert reward.rows > rows  # its batches were relabelled by the storage's reward
+    assert any(not th.equal(value, parameters(second)[name]) for name, value in before.items())
+    np.testing.assert_array_equal(storage.observations[:80], first.replay_buffer.observations[:80])
+    batch = sample_with_seed(view, 32, 3)
+    np.testing.assert_allclose(batch.rewards.numpy()[:, 0], expected_rewards(reward, batch, weight), rtol=1e-6)
+    # SB3's save and load of the replay buffer work on a view: the loaded view has the storage (a copy) behind it.
+    second.save_replay_buffer(tmp_path / "view.pkl")
+    third = sac(make_vec_env(TWO_GOAL_POINT_ID, n_envs=1, seed=2), None)
+    third.load_replay_buffer(tmp_path / "view.pkl")
+    loaded = third.replay_buffer
+    assert isinstance(loaded, MemberBufferView) and loaded.storage is not storage
+    assert (loaded.pos, loaded.storage.pos, loaded.device) == (150, 150, th.device("cpu"))
+    np.testing.assert_array_equal(loaded.observations, storage.observations)
+    np.testing.assert_array_equal(loaded.weight, weight)
+
+
 # ---------------------------------------------------------------------------------------------------- relabel=False
 def test_without_relabelling_rewards_are_fixed_at_insertion(make_buffer, fill, counting_reward):
     reward = counting_reward(1.0)
