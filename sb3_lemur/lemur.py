@@ -19,7 +19,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
@@ -32,11 +32,11 @@ from sb3_lemur.human.labelling import serve_labelling
 from sb3_lemur.human.teacher import HumanTeacher
 from sb3_lemur.morld.batched import check_batched_engine
 from sb3_lemur.morld.population import PopulationProgress
-from sb3_lemur.populations import Population, member_kwargs
+from sb3_lemur.populations import Population
 from sb3_lemur.preferences.schedule import FeedbackSchedule
 from sb3_lemur.preferences.segments import valid_segment_starts
 from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
-from sb3_lemur.recipes import CORE_RECIPES, Recipe
+from sb3_lemur.recipes import CORE_RECIPES, Recipe, RunPart
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_source import GroundTruthRewardSource, RewardSource, fit_summary, log_feedback
 from sb3_lemur.run_store import (
@@ -47,13 +47,13 @@ from sb3_lemur.run_store import (
     RunStore,
     drop_lost_progress,
     evaluation_protocol,
-    front_alignment,
     restore_checkpoint,
     run_results,
     write_checkpoint,
 )
 from sb3_lemur.teacher_setup import build_teacher, check_episode_length, check_teachers, run_teachers
 
+P = TypeVar("P", bound=RunPart)
 # The names of LEMUR's own recipes (its pipeline and the baselines that differ only in how signals are aggregated).
 VARIANTS = tuple(CORE_RECIPES)
 __all__ = [
@@ -82,7 +82,8 @@ class LEMUR:
         order of ``config.teachers``; their ``start_step`` still comes from the config
     :param log_formats: SB3 logger formats
     :param verbose: 0 or 1
-    :param algo: a recipe of LEMUR's pipeline (:data:`~sb3_lemur.recipes.CORE_RECIPES`): ``"lemur"``; ``"oracle"``;
+    :param algo: a recipe of this class (default: its first), for LEMUR one of its pipeline's
+        (:data:`~sb3_lemur.recipes.CORE_RECIPES`): ``"lemur"``; ``"oracle"``;
         ``"utilitarian"`` (the m learned rewards, one SAC on their arithmetic mean: a population of 1 at the simplex
         centre, no PSA or transfer); ``"naive"`` (one reward model on the union of all teachers' labels, one SAC)
     :param recipe: the parts to assemble instead of ``algo``'s (a baseline's recipe, see :mod:`sb3_lemur.algorithms`)
@@ -101,17 +102,23 @@ class LEMUR:
         teachers: list[Teacher] | None = None,
         log_formats: list[str] | None = None,
         verbose: int = 1,
-        algo: str = "lemur",
+        algo: str | None = None,
         recipe: Recipe | None = None,
     ):
-        algo = "oracle" if oracle else algo
+        recipes = type(self).RECIPES
+        if oracle and "oracle" not in recipes:
+            name = type(self).__name__
+            raise ConfigError(f"{name} has no oracle variant: run --algo oracle for the ground-truth upper bound")
+        algo = "oracle" if oracle else algo or next(iter(recipes))  # by default the class's first recipe
         if recipe is None:
-            recipes = type(self).RECIPES
             if algo not in recipes:
                 raise ConfigError(f"unknown algo {algo!r} for {type(self).__name__}: use one of {', '.join(recipes)}")
             recipe = recipes[algo]
         self.recipe = recipe
         self.algo = recipe.name
+        late = [t.name for t in config.teachers if t.start_step != 0]
+        if recipe.fixed_teachers is not None and late:
+            raise ConfigError(f"{recipe.fixed_teachers}: teachers {late} must have start_step 0")
         self.env_id = env_id
         self.config = config
         self.run_dir = Path(run_dir)
@@ -129,7 +136,7 @@ class LEMUR:
         self.schedule = FeedbackSchedule(
             run_teachers(config, seed, native_dim, teachers),
             {t.name: t.start_step for t in config.teachers},
-            self._feedback_interval(),
+            recipe.feedback_interval(config),
         )
         self.labelling: Any = None  # the labelling server, once started
         self.explorer_timesteps = 0
@@ -158,6 +165,7 @@ class LEMUR:
                 check_batched_engine(self.env.action_space, self._member_kwargs())
             except ValueError as error:
                 raise ConfigError(f"{env_id}: {error}") from None
+        self.parts = [make_part(self) for make_part in recipe.parts]  # the recipe's own outer-loop parts
 
     # ------------------------------------------------------------------ Algorithm 1
     def learn(
@@ -189,7 +197,8 @@ class LEMUR:
                     steps = min(self.population.exchange_every, target - self.num_timesteps)
                     if not self.population.train_turn(steps, CallbackList(list(callbacks))):  # one MORL/D turn
                         break
-                    self._after_turn()
+                    for part in self.parts:
+                        part.after_turn(self)
                     if self._checkpoint_due():
                         self.save()
             self.save()
@@ -214,7 +223,8 @@ class LEMUR:
 
     def start_morl(self) -> None:
         """End pre-training: run the recipe's pre-MORL work, then build the population on the explorer's buffer."""
-        self._pre_morl_stage()
+        for part in self.parts:
+            part.pre_morl(self)
         self.explorer = None  # its buffer lives on in the population
         if self.buffer.relabel != self.config.population.relabel:
             # relabel: false (the ablation) freezes the MORL stage's learned rewards at insertion; the pre-training
@@ -241,6 +251,8 @@ class LEMUR:
             # Without pre-training the first session waits until the buffer holds one segment per query.
             if self.last_feedback_step is not None or self._segments_available():
                 self._feedback(list(self.active), step)
+        for part in self.parts:
+            part.between_turns(self)
 
     def _feedback(self, names: list[str], step: int) -> None:
         """One feedback session at ``step`` (the reward source asks and refits), then what depends on the rewards.
@@ -266,7 +278,7 @@ class LEMUR:
     @contextmanager
     def _turn_callbacks(self, target: int, callback: BaseCallback | None, progress_bar: bool) -> Iterator[list[BaseCallback]]:
         """The callbacks of every MORL turn: the caller's, and a progress bar over the MORL stage when asked for."""
-        callbacks = [] if callback is None else [callback]
+        callbacks = [c for part in self.parts for c in part.turn_callbacks(self)] + ([] if callback is None else [callback])
         bar = None
         if progress_bar and self.num_timesteps < target:
             from tqdm.rich import tqdm
@@ -297,43 +309,22 @@ class LEMUR:
         return population
 
     def _member_kwargs(self) -> dict[str, Any]:
-        """SB3 keyword arguments of every SAC member, from the config's ``member`` section."""
-        return member_kwargs(self.config, self.env.action_space)
-
-    def _feedback_interval(self) -> int:
-        """K: MORL steps between feedback sessions."""
-        return self.config.feedback_interval
+        """SB3 keyword arguments of every SAC member, as the recipe makes them from the config."""
+        return self.recipe.member_kwargs(self.config, self.env.action_space)
 
     def _budget_left(self) -> bool:
         return self.source.budget_left(self.num_timesteps)
 
-    def _pre_morl_stage(self) -> None:
-        """Work between pre-training and the MORL stage (MORAL's experts and AIRL); resumable: called again after a
-        restart until the population exists."""
+    def part(self, kind: type[P]) -> P:
+        """The recipe's part of type ``kind``.
 
-    def _after_turn(self) -> None:
-        """Called after every MORL turn (e.g. FPbRL refreshes its GGF weights)."""
-
-    def _extra_state(self) -> dict[str, Any]:
-        """JSON-able counters of an algorithm with its own outer loop, saved in the checkpoint's state file."""
-        return {}
-
-    def _save_extra(self, directory: Path) -> None:
-        """Write an algorithm's own files into the checkpoint folder being built.
-
-        :param directory: the new checkpoint folder
+        :param kind: a :class:`~sb3_lemur.recipes.RunPart` subclass
+        :raises LookupError: when the recipe has none
         """
-
-    def _restore_extra(self, state: dict[str, Any], checkpoint: Path) -> None:
-        """Restore what :meth:`_extra_state` and :meth:`_save_extra` wrote (before the population is rebuilt).
-
-        :param state: the saved state file's ``extra`` entry
-        :param checkpoint: the checkpoint folder
-        """
-
-    def _extra_results(self) -> dict[str, Any]:
-        """An algorithm's additional ``results.json`` entries."""
-        return {}
+        for part in self.parts:
+            if isinstance(part, kind):
+                return part
+        raise LookupError(f"--algo {self.algo} has no {kind.__name__}")
 
     def _entropy_kwargs(self) -> dict[str, Any]:
         explorer = self.config.explorer
@@ -447,6 +438,8 @@ class LEMUR:
 
         :param teacher: a new teacher, or the name of a configured one whose ``start_step`` is later
         """
+        if self.recipe.fixed_teachers is not None:
+            raise ConfigError(f"{self.recipe.fixed_teachers}: a teacher cannot join mid-run")
         if isinstance(teacher, str):
             teacher = self.teacher(teacher)
         elif teacher.name not in [t.name for t in self.all_teachers]:
@@ -464,6 +457,8 @@ class LEMUR:
             self.population.ref_point = self.active_ref_point()
             self.population.teacher_weights = self.ground_truth_weights(step)
             self.population.set_reward_function(self.reward)
+        for part in self.parts:
+            part.teacher_joined(self, teacher.name)
 
     # ------------------------------------------------------------------ human teachers
     def human_teachers(self) -> list[HumanTeacher]:
@@ -497,21 +492,19 @@ class LEMUR:
         if self.last_alignment is not None:
             for key in ALIGNMENT_KEYS:
                 logger.record(f"alignment/{key}", self.last_alignment[key])
+        for part in self.parts:
+            part.log(self, logger)
 
     def alignment(self) -> dict[str, Any] | None:
-        """Reward-alignment metrics of the learned models on the last evaluation episodes (None for the Oracle)."""
-        if self.oracle:
-            return None
-        anchors = [np.asarray(self.teacher(n).anchor, dtype=np.float32) for n in self.active]
-        return front_alignment(
-            self.reward, self.population, self.active, self.ground_truth_weights(self.num_timesteps),
-            lambda learned, j: self.source.learned_utility(learned, j, anchors[j]), self.config.member.gamma,
-        )  # fmt: skip
+        """Reward-alignment metrics of the learned models on the last evaluation episodes, as the recipe scores them
+        (None for the Oracle)."""
+        return self.recipe.alignment(self)
 
     def results(self) -> dict[str, Any]:
         """The run's figures, as ``results.json`` holds them (see the README for the schema; undefined figures are
         None, never NaN, so the file is strict JSON)."""
-        return run_results(self, self.alignment(), self._extra_results())
+        extra = {key: value for part in self.parts for key, value in part.results(self).items()}
+        return run_results(self, self.alignment(), extra)
 
     # ------------------------------------------------------------------ use
     def pareto_front(self) -> list[dict[str, Any]]:

@@ -1,5 +1,6 @@
-"""Recipes: an algorithm as an assembly of parts (a reward source, a population, its config section), and the recipes of
-LEMUR's own pipeline (LEMUR, the Oracle, Utilitarian, Naive), which are made of core parts only.
+"""Recipes: an algorithm as an assembly of parts (a reward source, a population, the run parts of its own outer loop, its
+config section), and the recipes of LEMUR's own pipeline (LEMUR, the Oracle, Utilitarian, Naive), which are made of
+core parts only.
 
 The registry of every algorithm, the baselines' recipes included, is :mod:`sb3_lemur.algorithms`, above the core.
 """
@@ -8,17 +9,122 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_lemur.pooled_learner import PooledRewardLearner
-from sb3_lemur.populations import PopulationFactory, morld_population, single_policy_population
+from sb3_lemur.populations import PopulationFactory, member_kwargs, morld_population, single_policy_population
 from sb3_lemur.preferences.teachers import TeacherPanel
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_source import GroundTruthRewardSource, RewardSource, preference_source
+from sb3_lemur.run_store import front_alignment
 
 RewardSourceFactory = Callable[[Any, TeacherPanel], RewardSource]
+
+
+class RunPart:
+    """A part of a recipe beyond its reward source and population: a stage before the MORL stage (MORAL's experts and
+    AIRL rewards), feedback of its own (MORAL's active queries), a weighting of the members (FPbRL's GGF weights).
+
+    LEMUR's loop calls every part of its recipe at fixed points; each method here does nothing, a part overrides the
+    ones it needs. A part is built at the end of the run's construction (``part_class(run)``) and may refuse the run's
+    configuration there with a :class:`~sb3_lemur.config.ConfigError`.
+    """
+
+    def pre_morl(self, run: Any) -> None:
+        """Work between pre-training and the MORL stage; resumable: called again after a restart until the population
+        exists (a checkpoint after each piece keeps what is done).
+
+        :param run: the run
+        """
+
+    def turn_callbacks(self, run: Any) -> list[BaseCallback]:
+        """SB3 callbacks of every MORL turn (before the caller's), e.g. to ask a query in the middle of a turn.
+
+        :param run: the run
+        """
+        return []
+
+    def between_turns(self, run: Any) -> None:
+        """After the run's own events between two MORL turns (teachers joining, feedback).
+
+        :param run: the run
+        """
+
+    def after_turn(self, run: Any) -> None:
+        """After every MORL turn (its evaluation included).
+
+        :param run: the run
+        """
+
+    def teacher_joined(self, run: Any, name: str) -> None:
+        """A teacher joined (the reward source and the population know already).
+
+        :param run: the run
+        :param name: the teacher's name
+        """
+
+    def state(self) -> dict[str, Any]:
+        """JSON-able counters, saved in the checkpoint's state file (its ``extra`` entry, beside the source's)."""
+        return {}
+
+    def save(self, directory: Path) -> None:
+        """Write the part's own files into the checkpoint folder being built.
+
+        :param directory: the new checkpoint folder
+        """
+
+    def restore(self, run: Any, state: dict[str, Any], checkpoint: Path) -> None:
+        """Restore what :meth:`state` and :meth:`save` wrote (after the reward source's state, before the population is
+        rebuilt; the parts in recipe order).
+
+        :param run: the run
+        :param state: the saved state file's ``extra`` entry
+        :param checkpoint: the checkpoint folder
+        """
+
+    def log(self, run: Any, logger: Any) -> None:
+        """Record the part's figures at each population log (after the run's own).
+
+        :param run: the run
+        :param logger: the SB3 logger
+        """
+
+    def results(self, run: Any) -> dict[str, Any]:
+        """The part's ``results.json`` entries.
+
+        :param run: the run
+        """
+        return {}
+
+
+RunPartFactory = Callable[[Any], RunPart]
+
+
+def default_feedback_interval(config: Any) -> int:
+    """K, LEMUR's MORL steps between feedback sessions (``feedback_interval``).
+
+    :param config: the run's configuration
+    """
+    return int(config.feedback_interval)
+
+
+def front_alignment_of(run: Any) -> dict[str, Any] | None:
+    """Reward-alignment metrics of a run's learned reward on its population's last evaluation episodes, component j
+    read as teacher j's utility by the reward source (None for the Oracle, or before any evaluation).
+
+    :param run: the run
+    """
+    if run.oracle:
+        return None
+    anchors = [np.asarray(run.teacher(n).anchor, dtype=np.float32) for n in run.active]
+    return front_alignment(
+        run.reward, run.population, run.active, run.ground_truth_weights(run.num_timesteps),
+        lambda learned, j: run.source.learned_utility(learned, j, anchors[j]), run.config.member.gamma,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -32,6 +138,11 @@ class Recipe:
     :param pads_terminations: whether its reward models handle segments padded after a termination
     :param accepts_humans: whether a person may be one of its teachers (methods that read every teacher's ground truth
         or pool their labels cannot have one)
+    :param parts: the run parts of its own outer loop (:class:`RunPart`), built in this order
+    :param member_kwargs: SB3 keyword arguments of its SAC members, from the config and the action space
+    :param feedback_interval: K, MORL steps between feedback sessions, from the config
+    :param alignment: its reward-alignment metrics for the logs and ``results.json``
+    :param fixed_teachers: why its teachers cannot join after step 0 (None: they may)
     """
 
     name: str
@@ -40,6 +151,11 @@ class Recipe:
     section: str | None = None
     pads_terminations: bool = True
     accepts_humans: bool = False
+    parts: tuple[RunPartFactory, ...] = ()
+    member_kwargs: Callable[[Any, Any], dict[str, Any]] = member_kwargs
+    feedback_interval: Callable[[Any], int] = default_feedback_interval
+    alignment: Callable[[Any], dict[str, Any] | None] = front_alignment_of
+    fixed_teachers: str | None = None
 
 
 def per_teacher_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
@@ -82,6 +198,10 @@ __all__ = [
     "CORE_RECIPES",
     "Recipe",
     "RewardSourceFactory",
+    "RunPart",
+    "RunPartFactory",
+    "default_feedback_interval",
+    "front_alignment_of",
     "ground_truth_source",
     "per_teacher_source",
     "pooled_source",

@@ -260,7 +260,8 @@ def write_checkpoint(run: Any, folder: Path) -> dict[str, Any]:
         run.explorer.save(folder / "explorer.zip")
     elif run.population is not None:
         run.population.save(folder / "population")
-    run._save_extra(folder)
+    for part in run.parts:
+        part.save(folder)
     run.source.save(folder)
     save_to_pkl(folder / BUFFER_FILE, run.buffer)
     teachers = {t.name: t.rng.bit_generator.state for t in run.all_teachers if hasattr(t, "rng")}
@@ -271,7 +272,7 @@ def write_checkpoint(run: Any, folder: Path) -> dict[str, Any]:
         "explorer_timesteps": run.explorer_timesteps, "num_timesteps": run.num_timesteps, "active": run.active,
         "last_feedback_step": run.last_feedback_step, "sessions": run.sessions, "wall_time_s": run.wall_time_s,
         "has_population": run.population is not None,
-        "extra": {**run.source.state(), **run._extra_state()},
+        "extra": {**run.source.state(), **{key: value for part in run.parts for key, value in part.state().items()}},
     }  # fmt: skip
 
 
@@ -314,7 +315,8 @@ def restore_checkpoint(
     run.sessions = state["sessions"]
     run.wall_time_s = state["wall_time_s"]
     run.source.load_state(state.get("extra", {}))
-    run._restore_extra(state.get("extra", {}), checkpoint)
+    for part in run.parts:
+        part.restore(run, state.get("extra", {}), checkpoint)
     run.source.load(checkpoint)
     if state["has_population"]:
         run.explorer = None

@@ -224,16 +224,12 @@ def test_morals_active_queries_fit_its_morl_stage(env):
 
 
 def test_morals_stage_2_sac_uses_appendix_f_settings():
-    from types import SimpleNamespace
-
     from gymnasium import spaces
 
     from sb3_lemur.baselines.moral import MORAL
 
-    moral = MORAL.__new__(MORAL)
-    moral.config = load_zoo_config("moral", CHEETAH)
-    moral.env = SimpleNamespace(action_space=spaces.Box(-1, 1, (6,)))
-    kwargs = moral._member_kwargs()
+    # What MORAL's runs give their SAC (LEMUR._member_kwargs asks the recipe).
+    kwargs = MORAL.RECIPES["moral"].member_kwargs(load_zoo_config("moral", CHEETAH), spaces.Box(-1, 1, (6,)))
     assert kwargs["learning_rate"] == 3e-4 and kwargs["batch_size"] == 256  # the paper's MORAL stage-2 table
     assert "critic_learning_rate" not in kwargs and "target_entropy_scale" not in kwargs
     assert load_zoo_config("lemur", CHEETAH).member.critic_learning_rate == 1e-3  # LEMUR's members differ (own Q LR)

@@ -26,7 +26,7 @@ from sb3_lemur.baselines.airl import (
     FrozenAIRLRewards,
     policy_log_prob,
 )
-from sb3_lemur.baselines.moral import MORAL
+from sb3_lemur.baselines.moral import MORAL, MoralStages
 from sb3_lemur.baselines.weight_posterior import (
     BradleyTerryWeightPosterior,
     select_volume_removal_query,
@@ -298,8 +298,8 @@ def test_moral_resumes_after_the_pre_morl_stage_without_retraining_or_losing_lab
     def no_retraining(*args, **kwargs):
         raise AssertionError("a resumed MORAL must not retrain its experts or AIRL rewards")
 
-    monkeypatch.setattr(MORAL, "_train_expert", no_retraining)
-    monkeypatch.setattr(MORAL, "_train_airl", no_retraining)
+    monkeypatch.setattr(MoralStages, "_train_expert", no_retraining)
+    monkeypatch.setattr(MoralStages, "_train_airl", no_retraining)
     resumed = load_run(tmp_path, verbose=0)
     assert isinstance(resumed, MORAL) and resumed.queries_used() == {"A": 2, "B": 1}
     np.testing.assert_allclose(resumed.posterior.weights, posterior_before, rtol=1e-9)  # rebuilt from the stored labels
@@ -330,20 +330,20 @@ def test_a_crash_inside_the_pre_morl_stage_redoes_only_the_unfinished_piece(tmp_
     moral = MORAL(ENV_ID, config, tmp_path, seed=1, verbose=0)
     calls: list[str] = []
     crashed: list[bool] = []
-    original = {"expert": MORAL._train_expert, "airl": MORAL._train_airl}
+    original = {"expert": MoralStages._train_expert, "airl": MoralStages._train_airl}
 
     def recorded(kind: str):
-        def train(self: MORAL, index: int, name: str) -> None:
+        def train(self: MoralStages, run: MORAL, index: int, name: str) -> None:
             calls.append(f"{kind} {name}")
             if kind == "airl" and name == "B" and not crashed:
                 crashed.append(True)
                 raise SimulatedCrash
-            original[kind](self, index, name)
+            original[kind](self, run, index, name)
 
         return train
 
-    monkeypatch.setattr(MORAL, "_train_expert", recorded("expert"))
-    monkeypatch.setattr(MORAL, "_train_airl", recorded("airl"))
+    monkeypatch.setattr(MoralStages, "_train_expert", recorded("expert"))
+    monkeypatch.setattr(MoralStages, "_train_airl", recorded("airl"))
     with pytest.raises(SimulatedCrash):
         moral.learn()
     assert calls == ["expert A", "expert B", "airl A", "airl B"]

@@ -9,7 +9,6 @@ per-teacher query budget, feedback interval, evaluation and results), as the pap
 from __future__ import annotations
 
 import itertools
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -20,15 +19,15 @@ from gymnasium import spaces
 from sb3_lemur.baselines.ggf import RunningReturnEstimate, fairness_metrics, ggf_weights, worst_off_weights
 from sb3_lemur.baselines.welfare_learner import WELFARE, WelfareRewardLearner
 from sb3_lemur.baselines.welfare_ppo import WelfarePPOPopulation
-from sb3_lemur.config import ConfigError, LemurConfig
+from sb3_lemur.config import ConfigError
 from sb3_lemur.lemur import LEMUR
 from sb3_lemur.metrics.alignment import reward_alignment
 from sb3_lemur.morld.evaluation import learned_rewards
 from sb3_lemur.morld.population import MORLDPopulation
 from sb3_lemur.populations import member_kwargs
 from sb3_lemur.preferences.segments import EpisodeStore, valid_segment_starts
-from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
-from sb3_lemur.recipes import Recipe
+from sb3_lemur.preferences.teachers import TeacherPanel
+from sb3_lemur.recipes import Recipe, RunPart
 from sb3_lemur.reward_models.training import FitResult
 from sb3_lemur.reward_source import PreferenceRewardSource, RewardSource, preference_source
 from sb3_lemur.run_store import ALIGNMENT_KEYS
@@ -82,19 +81,142 @@ def welfare_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
 
     :param lemur: the run
     :param panel: the teachers active at step 0
+    :raises ConfigError: when ``fpbrl.ggf_weights`` does not give one weight per configured teacher
     """
-    source = preference_source(WelfareRewardLearner, lemur, panel, ggf_weights=lemur.config.fpbrl.ggf_weights)
-    lemur.return_estimate.reset(len(panel))
+    weights = lemur.config.fpbrl.ggf_weights
+    if weights is not None:
+        try:
+            ggf_weights(len(lemur.config.teachers), weights)
+        except ValueError as error:
+            raise ConfigError(f"fpbrl.ggf_weights: {error}") from None
+    source = preference_source(WelfareRewardLearner, lemur, panel, ggf_weights=weights)
     return WelfareRewardSource(source._learner, source.queries_per_session, source.total_queries, source.refit_labels)
+
+
+class GGFWeights(RunPart):
+    """FPbRL's weighting of its one policy: lambda, the GGF weights placed worst-off first by J, a running estimate of
+    the policy's learned returns per welfare component.
+
+    On continuous actions the PPO population folds its training episodes into J at every rollout end; on discrete
+    actions J folds in each turn's evaluation returns of r_hat (choice: the current policy's deterministic returns are
+    already computed each turn, whereas the buffer's episodes mix the pre-training explorer's and older policies') and
+    the member's weight becomes lambda. A joining teacher restarts J and makes lambda uniform.
+
+    :param run: the FPbRL run
+    """
+
+    def __init__(self, run: Any):
+        self.return_estimate = RunningReturnEstimate(len(run.active), run.config.fpbrl.return_decay)
+        self.source: WelfareRewardSource = run.source
+
+    def current_weight(self) -> np.ndarray:
+        """lambda: the GGF weights placed worst-off first by the running return estimate J."""
+        return worst_off_weights(self.return_estimate.value, self.source.welfare_learner.omega)
+
+    def after_turn(self, run: Any) -> None:
+        population = run.population
+        if isinstance(run.env.action_space, spaces.Discrete) and population is not None and population.evaluations:
+            self.return_estimate.update(population.evaluations[0].learned_return)
+            population.set_weight(0, self.current_weight())
+
+    def teacher_joined(self, run: Any, name: str) -> None:
+        self.return_estimate.reset(len(run.active))
+        if run.population is not None:
+            run.population.set_weight(0, self.current_weight())
+
+    def state(self) -> dict[str, Any]:
+        return {"return_estimate": self.return_estimate.state_dict()}
+
+    def restore(self, run: Any, state: dict[str, Any], checkpoint: Path) -> None:
+        if "return_estimate" in state:
+            self.return_estimate.load_state_dict(state["return_estimate"])
+
+    def fairness(self, run: Any) -> dict[str, Any]:
+        """FPbRL's own figures at the last evaluation (ground truth, for reporting only), lambda, J and omega.
+
+        :param run: the run
+        """
+        population = run.population
+        omega = self.source.welfare_learner.omega
+        figures: dict[str, Any] = dict.fromkeys(FAIRNESS_KEYS)
+        if population is not None and population.evaluations and population.evaluations[0].teacher_return is not None:
+            figures.update(fairness_metrics(population.evaluations[0].teacher_return, omega))
+        return {
+            **figures,
+            "lambda": None if population is None else population.weights[0].tolist(),
+            "return_estimate": self.return_estimate.value.tolist(),
+            "ggf_weights": omega.tolist(),
+            "welfare_queries": self.source.welfare_learner.welfare_queries_used(),
+        }
+
+    def log(self, run: Any, logger: Any) -> None:
+        fairness = self.fairness(run)
+        for key in FAIRNESS_KEYS:
+            if fairness[key] is not None and np.isfinite(fairness[key]):
+                logger.record(f"fairness/{key}", fairness[key])
+        names = run.objective_names()
+        for j, value in enumerate(fairness["lambda"] or []):
+            logger.record(f"fairness/lambda_{names[j]}", value)
+        for j, value in enumerate(fairness["return_estimate"]):
+            logger.record(f"fairness/return_estimate_{names[j]}", value)
+        logger.record(f"reward/{WELFARE}_queries", fairness["welfare_queries"])
+
+    def results(self, run: Any) -> dict[str, Any]:
+        matched = welfare_alignment(run, match_by_ground_truth=True)
+        return {
+            "fairness": self.fairness(run),
+            "reward_alignment_best_permutation": None
+            if matched is None
+            else {k: matched[k] for k in (*ALIGNMENT_KEYS, "component_of_teacher")},
+        }
+
+
+def welfare_alignment(run: Any, match_by_ground_truth: bool = False) -> dict[str, Any] | None:
+    """Reward alignment of the welfare model's components with the teachers' utilities, component j read as
+    teacher j's, as every method's alignment is scored (``results.json``'s ``reward_alignment``).
+
+    GGF is symmetric, so the welfare labels identify the components only up to a permutation. With
+    ``match_by_ground_truth`` the matching of components to teachers that maximises the mean Spearman correlation
+    is reported instead (at most 5 teachers; a ground-truth choice no other method gets, so ``results.json`` keeps
+    it apart, as ``reward_alignment_best_permutation``). Ground truth is read for this report only.
+
+    :param run: the FPbRL run
+    :param match_by_ground_truth: pick the best permutation of components by the ground truth
+    """
+    population = run.population
+    truth = run.ground_truth_weights(run.num_timesteps)
+    if population is None or not population.evaluations or truth is None:
+        return None
+    episodes = [episode for evaluation in population.evaluations for episode in evaluation.episodes]
+    learned = [learned_rewards(run.reward, episode) for episode in episodes]
+    true: dict[str, Sequence[np.ndarray]] = {
+        name: [episode.native_rewards @ truth[j] for episode in episodes] for j, name in enumerate(run.active)
+    }
+    k = len(run.active)
+    identity = tuple(range(k))
+    orders = itertools.permutations(range(k)) if match_by_ground_truth and k <= MAX_MATCHED_TEACHERS else [identity]
+    best: dict[str, Any] | None = None
+    for order in orders:
+        predicted: dict[str, Sequence[np.ndarray]] = {
+            name: [values[:, order[j]] for values in learned] for j, name in enumerate(run.active)
+        }
+        result = reward_alignment(predicted, true, gamma=run.config.member.gamma, policy_ids=[0] * len(episodes))
+        score = result["spearman"] if np.isfinite(result["spearman"]) else -np.inf
+        if best is None or score > best["_score"]:
+            best = {**result, "_score": score, "component_of_teacher": dict(zip(run.active, order))}
+    assert best is not None
+    best.pop("_score")
+    return best
 
 
 def ggf_population(lemur: Any) -> Any:
     """One policy on ``lambda . r_hat``: SB3 PPO (:class:`WelfarePPOPopulation`) on continuous actions, a MORL/D
     population of one SAC-discrete member on discrete ones, its weight set to lambda.
 
-    :param lemur: the FPbRL run (its return estimate and :meth:`FPbRL.current_weight`)
+    :param lemur: the FPbRL run (its :class:`GGFWeights`)
     """
     config, pop = lemur.config, lemur.config.population
+    weights = lemur.part(GGFWeights)
     population: Any
     if isinstance(lemur.env.action_space, spaces.Discrete):
         population = MORLDPopulation(
@@ -106,35 +228,37 @@ def ggf_population(lemur: Any) -> Any:
             member_kwargs=member_kwargs(config, lemur.env.action_space), seed=lemur.seed, log_dir=lemur.run_dir,
             log_formats=lemur.log_formats, verbose=lemur.verbose,
         )  # fmt: skip
-        population.set_weight(0, lemur.current_weight())
+        population.set_weight(0, weights.current_weight())
         return population
     return WelfarePPOPopulation(
-        lemur.env, lemur.reward, lemur.eval_env, lemur.buffer, config.ppo, lemur.return_estimate, lemur.current_weight,
-        exchange_every=pop.exchange_every, eval_episodes=config.eval_episodes, gamma=config.member.gamma,
-        teacher_weights=lemur.ground_truth_weights(0), teacher_names=list(lemur.active),
+        lemur.env, lemur.reward, lemur.eval_env, lemur.buffer, config.ppo, weights.return_estimate,
+        weights.current_weight, exchange_every=pop.exchange_every, eval_episodes=config.eval_episodes,
+        gamma=config.member.gamma, teacher_weights=lemur.ground_truth_weights(0), teacher_names=list(lemur.active),
         ref_point=lemur.active_ref_point(), objective_names=lemur.objective_names(), seed=lemur.seed,
         device=config.device, log_dir=lemur.run_dir, log_formats=lemur.log_formats, verbose=lemur.verbose,
     )  # fmt: skip
 
 
-RECIPES = {"fpbrl": Recipe("fpbrl", welfare_source, ggf_population, section="fpbrl", pads_terminations=False)}
+RECIPES = {
+    "fpbrl": Recipe(
+        "fpbrl", welfare_source, ggf_population, section="fpbrl", pads_terminations=False, parts=(GGFWeights,),
+        alignment=welfare_alignment,
+    )
+}  # fmt: skip
 
 
 class FPbRL(LEMUR):
-    """FPbRL on LEMUR's pipeline (``--algo fpbrl``).
+    """FPbRL on LEMUR's pipeline (``--algo fpbrl``): LEMUR's loop over the parts of :data:`RECIPES` (the name
+    ``load_run`` restores FPbRL runs as; it overrides nothing).
 
-    - Reward: :class:`~sb3_lemur.baselines.welfare_learner.WelfareRewardLearner`, one welfare teacher over all active
-      teachers; ``total_queries`` welfare queries in all and ``queries_per_session`` per session. Each welfare query
-      costs each teacher one judgement, so the per-teacher budget equals LEMUR's.
-    - Policy, continuous actions: SB3 PPO (``config.ppo``, discount ``config.member.gamma``) on ``lambda . r_hat``,
-      lambda refreshed at every rollout end from J, the running estimate of the training episodes' learned returns
+    - Reward: :class:`WelfareRewardSource` (a :class:`~sb3_lemur.baselines.welfare_learner.WelfareRewardLearner`), one
+      welfare teacher over all active teachers; ``total_queries`` welfare queries in all and ``queries_per_session``
+      per session. Each welfare query costs each teacher one judgement, so the per-teacher budget equals LEMUR's.
+    - Policy, continuous actions: SB3 PPO (``config.ppo``, discount ``config.member.gamma``) on ``lambda . r_hat``
       (:class:`~sb3_lemur.baselines.welfare_ppo.WelfarePPOPopulation`). A turn is ``population.exchange_every`` steps
       rounded up to whole rollouts.
-    - Policy, discrete actions (LunarLander): a :class:`MORLDPopulation` of one SAC-discrete member
-      (``config.member``); after every turn, J folds in the turn's evaluation returns of r_hat (choice: the current
-      policy's deterministic returns are already computed each turn, whereas the buffer's episodes mix the
-      pre-training explorer's and older policies') and the member's weight becomes lambda.
-    - The population settings PSA, transfer and ``pop_size`` do not apply (one policy).
+    - Policy, discrete actions (LunarLander): a :class:`MORLDPopulation` of one SAC-discrete member (``config.member``).
+    - lambda: :class:`GGFWeights`. The population settings PSA, transfer and ``pop_size`` do not apply (one policy).
 
     Reported (``results.json["fairness"]``, and ``fairness/*`` log keys): the welfare (GGF) of the evaluated policy's
     ground-truth teacher returns, their coefficient of variation (std / |mean|), the minimum over teachers, lambda,
@@ -145,140 +269,26 @@ class FPbRL(LEMUR):
 
     RECIPES = RECIPES
 
-    def __init__(
-        self,
-        env_id: str,
-        config: LemurConfig,
-        run_dir: str | os.PathLike,
-        seed: int = 0,
-        oracle: bool = False,
-        teachers: list[Teacher] | None = None,
-        log_formats: list[str] | None = None,
-        verbose: int = 1,
-        algo: str = "fpbrl",
-    ):
-        if oracle:
-            raise ConfigError("FPbRL learns its reward from welfare preferences and has no oracle variant: use --algo oracle")
-        weights = config.fpbrl.ggf_weights
-        if weights is not None:
-            try:
-                ggf_weights(len(config.teachers), weights)
-            except ValueError as error:
-                raise ConfigError(f"fpbrl.ggf_weights: {error}") from None
-        self.return_estimate = RunningReturnEstimate(len(config.teachers), config.fpbrl.return_decay)
-        super().__init__(env_id, config, run_dir, seed, False, teachers, log_formats, verbose, algo)
+    @property
+    def return_estimate(self) -> RunningReturnEstimate:
+        """J, the running estimate of the policy's learned returns (:class:`GGFWeights`)."""
+        return self.part(GGFWeights).return_estimate
 
     @property
     def welfare_learner(self) -> WelfareRewardLearner:
         """The welfare reward learner."""
-        assert isinstance(self.learner, WelfareRewardLearner)
-        return self.learner
+        assert isinstance(self.source, WelfareRewardSource)
+        return self.source.welfare_learner
 
-    @property
-    def discrete(self) -> bool:
-        """Whether the env's actions are discrete (one SAC-discrete member instead of PPO)."""
-        return isinstance(self.env.action_space, spaces.Discrete)
-
-    # ------------------------------------------------------------------ weights
     def current_weight(self) -> np.ndarray:
-        """lambda: the GGF weights placed worst-off first by the running return estimate J."""
-        return worst_off_weights(self.return_estimate.value, self.welfare_learner.omega)
+        """lambda: the GGF weights placed worst-off first by J."""
+        return self.part(GGFWeights).current_weight()
 
-    def add_teacher(self, teacher: Teacher | str) -> None:
-        """As LEMUR's; K grows, the welfare model is rebuilt and refitted, J restarts and lambda becomes uniform."""
-        super().add_teacher(teacher)
-        self.return_estimate.reset(len(self.active))
-        if self.population is not None:
-            self.population.set_weight(0, self.current_weight())
-
-    # ------------------------------------------------------------------ policy
-    def _after_turn(self) -> None:
-        population = self.population
-        if self.discrete and population is not None and population.evaluations:
-            self.return_estimate.update(population.evaluations[0].learned_return)
-            population.set_weight(0, self.current_weight())
-
-    # ------------------------------------------------------------------ checkpoints
-    def _extra_state(self) -> dict[str, Any]:
-        return {"return_estimate": self.return_estimate.state_dict()}
-
-    def _restore_extra(self, state: dict[str, Any], checkpoint: Path) -> None:
-        if "return_estimate" in state:
-            self.return_estimate.load_state_dict(state["return_estimate"])
-
-    # ------------------------------------------------------------------ reports
     def fairness(self) -> dict[str, Any]:
-        """FPbRL's own figures at the last evaluation (ground truth, for reporting only), lambda, J and omega."""
-        population = self.population
-        omega = self.welfare_learner.omega
-        figures: dict[str, Any] = dict.fromkeys(FAIRNESS_KEYS)
-        if population is not None and population.evaluations and population.evaluations[0].teacher_return is not None:
-            figures.update(fairness_metrics(population.evaluations[0].teacher_return, omega))
-        return {
-            **figures,
-            "lambda": None if population is None else population.weights[0].tolist(),
-            "return_estimate": self.return_estimate.value.tolist(),
-            "ggf_weights": omega.tolist(),
-            "welfare_queries": self.welfare_learner.welfare_queries_used(),
-        }
-
-    def _extra_results(self) -> dict[str, Any]:
-        matched = self.alignment(match_by_ground_truth=True)
-        return {
-            "fairness": self.fairness(),
-            "reward_alignment_best_permutation": None
-            if matched is None
-            else {k: matched[k] for k in (*ALIGNMENT_KEYS, "component_of_teacher")},
-        }
-
-    def _log_extras(self, logger: Any) -> None:
-        super()._log_extras(logger)
-        fairness = self.fairness()
-        for key in FAIRNESS_KEYS:
-            if fairness[key] is not None and np.isfinite(fairness[key]):
-                logger.record(f"fairness/{key}", fairness[key])
-        names = self.objective_names()
-        for j, value in enumerate(fairness["lambda"] or []):
-            logger.record(f"fairness/lambda_{names[j]}", value)
-        for j, value in enumerate(fairness["return_estimate"]):
-            logger.record(f"fairness/return_estimate_{names[j]}", value)
-        logger.record(f"reward/{WELFARE}_queries", fairness["welfare_queries"])
-
-    def alignment(self, match_by_ground_truth: bool = False) -> dict[str, Any] | None:
-        """Reward alignment of the welfare model's components with the teachers' utilities, component j read as
-        teacher j's, as every method's alignment is scored (``results.json``'s ``reward_alignment``).
-
-        GGF is symmetric, so the welfare labels identify the components only up to a permutation. With
-        ``match_by_ground_truth`` the matching of components to teachers that maximises the mean Spearman correlation
-        is reported instead (at most 5 teachers; a ground-truth choice no other method gets, so ``results.json`` keeps
-        it apart, as ``reward_alignment_best_permutation``). Ground truth is read for this report only.
-
-        :param match_by_ground_truth: pick the best permutation of components by the ground truth
-        """
-        population = self.population
-        truth = self.ground_truth_weights(self.num_timesteps)
-        if population is None or not population.evaluations or truth is None:
-            return None
-        episodes = [episode for evaluation in population.evaluations for episode in evaluation.episodes]
-        learned = [learned_rewards(self.reward, episode) for episode in episodes]
-        true: dict[str, Sequence[np.ndarray]] = {
-            name: [episode.native_rewards @ truth[j] for episode in episodes] for j, name in enumerate(self.active)
-        }
-        k = len(self.active)
-        identity = tuple(range(k))
-        orders = itertools.permutations(range(k)) if match_by_ground_truth and k <= MAX_MATCHED_TEACHERS else [identity]
-        best: dict[str, Any] | None = None
-        for order in orders:
-            predicted: dict[str, Sequence[np.ndarray]] = {
-                name: [values[:, order[j]] for values in learned] for j, name in enumerate(self.active)
-            }
-            result = reward_alignment(predicted, true, gamma=self.config.member.gamma, policy_ids=[0] * len(episodes))
-            score = result["spearman"] if np.isfinite(result["spearman"]) else -np.inf
-            if best is None or score > best["_score"]:
-                best = {**result, "_score": score, "component_of_teacher": dict(zip(self.active, order))}
-        assert best is not None
-        best.pop("_score")
-        return best
+        """FPbRL's own figures at the last evaluation (see :meth:`GGFWeights.fairness`)."""
+        return self.part(GGFWeights).fairness(self)
 
 
-__all__ = ["RECIPES", "FPbRL", "WelfareRewardSource", "ggf_population", "welfare_source"]
+__all__ = [
+    "RECIPES", "FPbRL", "GGFWeights", "WelfareRewardSource", "ggf_population", "welfare_alignment", "welfare_source",
+]  # fmt: skip

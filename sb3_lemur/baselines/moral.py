@@ -4,7 +4,6 @@ posterior, one SAC on the posterior-mean scalarisation of the frozen AIRL reward
 from __future__ import annotations
 
 import io
-import os
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +11,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
@@ -26,7 +25,7 @@ from sb3_lemur.baselines.airl import (
 )
 from sb3_lemur.baselines.weight_posterior import BradleyTerryWeightPosterior, select_volume_removal_query
 from sb3_lemur.buffers import RelabelingReplayBuffer
-from sb3_lemur.config import ConfigError, LemurConfig
+from sb3_lemur.config import ConfigError
 from sb3_lemur.env_util import make_mo_env, make_vec_env
 from sb3_lemur.lemur import LEMUR
 from sb3_lemur.morld.members import make_member
@@ -35,8 +34,8 @@ from sb3_lemur.populations import build_morld, member_kwargs
 from sb3_lemur.preferences.datasets import PreferenceDataset
 from sb3_lemur.preferences.query_sampling import UniformQuerySampler
 from sb3_lemur.preferences.segments import SegmentBatch
-from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
-from sb3_lemur.recipes import Recipe
+from sb3_lemur.preferences.teachers import TeacherPanel
+from sb3_lemur.recipes import Recipe, RunPart
 from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
 from sb3_lemur.reward_source import QuietRewardSource
 from sb3_lemur.safe_paths import path_under
@@ -70,27 +69,32 @@ def _model_bytes(model: BaseAlgorithm) -> bytes:
 
 
 class _ActiveQueryCallback(BaseCallback):
-    """Lets MORAL ask its next query as soon as it is due, in the middle of the member's turn."""
+    """Lets MORAL ask its next query as soon as it is due, in the middle of the member's turn.
 
-    def __init__(self, moral: MORAL):
+    :param run: the MORAL run
+    :param queries: its :class:`ActiveQueries`
+    """
+
+    def __init__(self, run: Any, queries: ActiveQueries):
         super().__init__()
-        self.moral = moral
+        self.run = run
+        self.queries = queries
         self.turn_start = 0
 
     def _on_training_start(self) -> None:
         self.turn_start = self.model.num_timesteps
 
     def _on_step(self) -> bool:
-        population = self.moral.population
+        population = self.run.population
         if population is not None:
-            self.moral._query_if_due(population.num_timesteps + self.model.num_timesteps - self.turn_start)
+            self.queries.query_if_due(self.run, population.num_timesteps + self.model.num_timesteps - self.turn_start)
         return True
 
 
 class MoralRewardSource(QuietRewardSource):
     """MORAL's reward source as LEMUR's loop sees it: no preference-trained reward (the frozen AIRL rewards take its
     place once stage 2 is done; until then ``reward`` is None) and the labels of its active queries, one durable dataset
-    per teacher. The queries themselves are asked by :class:`MORAL` (volume removal on its weight posterior).
+    per teacher. The queries themselves are asked by :class:`ActiveQueries` (volume removal on its weight posterior).
 
     :param datasets: teacher name -> its dataset
     """
@@ -144,188 +148,96 @@ def moral_member_kwargs(config: Any, action_space: Any) -> dict[str, Any]:
 def moral_population(lemur: Any) -> MORLDPopulation:
     """One SAC (a MORL/D population of 1, no PSA, no transfer) at the posterior-mean weight.
 
-    :param lemur: the MORAL run (its posterior)
+    :param lemur: the MORAL run (its :class:`ActiveQueries` posterior)
     """
     population = build_morld(lemur, single=True, kwargs=lemur._member_kwargs())
-    population.set_weight(0, lemur.posterior.mean())
+    population.set_weight(0, lemur.part(ActiveQueries).posterior.mean())
     return population
 
 
-# Its reward models have no absorbing state: segments are never padded.
-RECIPES = {"moral": Recipe("moral", moral_source, moral_population, section="moral", pads_terminations=False)}
+def moral_feedback_interval(config: Any) -> int:
+    """MORAL's MORL steps between two active queries (``moral.query_interval``).
+
+    :param config: the run's configuration
+    """
+    return int(config.moral.query_interval)
 
 
-class MORAL(LEMUR):
-    """MORAL on LEMUR's pipeline: same explorer, teachers, run directory, checkpoints and ``results.json``.
+class MoralStages(RunPart):
+    """MORAL's stages 1 and 2, between LEMUR's pre-training and the MORL stage.
 
-    Stages:
-
-    0. LEMUR's k-NN pre-training fills the shared buffer.
     1. Per teacher j, an expert SAC on the teacher's ground-truth utility (MORAL assumes demonstrations; the experts
        read ground truth through :class:`GroundTruthTeacherReward`, as the Oracle does), then ``demo_episodes``
        demonstration episodes.
     2. Per teacher, AIRL (:class:`~sb3_lemur.baselines.airl.AdversarialIRL`) against a live generator; its frozen
-       ``g_j(s)`` is component j of MORAL's vector reward (:class:`~sb3_lemur.baselines.airl.FrozenAIRLRewards`).
-    3. One SAC (a MORL/D population of 1, no PSA, no transfer) on ``w . [g_1, ..., g_m]`` with ``w`` the mean of a
-       Bradley-Terry particle posterior (:class:`~sb3_lemur.baselines.weight_posterior.BradleyTerryWeightPosterior`).
-       Every ``query_interval`` MORL steps, ``candidate_pairs`` random segment pairs are cut from the shared buffer,
-       the volume-removal best one is asked of the next teacher (round robin: the one with the fewest labels), the
-       label is stored in that teacher's durable dataset, the posterior is updated and the member's weight set to its
-       mean, until ``active_queries`` labels are stored (all teachers together).
+       ``g_j(s)`` is component j of MORAL's vector reward (:class:`~sb3_lemur.baselines.airl.FrozenAIRLRewards`), which
+       becomes the reward source's.
 
-    Stages 1 and 2 checkpoint after each expert and each AIRL (SB3 zips of the experts and generators, demonstrations,
-    discriminator state dicts, in ``checkpoint/moral/``). On resume the posterior is rebuilt by replaying every stored
-    label with the frozen rewards, so a crash loses no label.
+    The run checkpoints after each expert and each AIRL (SB3 zips of the experts and generators, demonstrations,
+    discriminator state dicts, in ``checkpoint/moral/``); a resumed run redoes only the unfinished piece. Each ``g_j`` is
+    divided by its standard deviation over the states its generator visited (AIRL rewards have arbitrary scales; this
+    makes ``bt_beta`` and the scalarisation comparable across teachers, and a constant factor does not change any
+    teacher's ranking).
 
-    Choices where the papers are silent: each ``g_j`` is divided by its standard deviation over the states its
-    generator visited (AIRL rewards have arbitrary scales; this makes ``bt_beta`` and the scalarisation comparable
-    across teachers, and a constant factor does not change any teacher's ranking); the posterior is a fixed set of
-    Dirichlet(1) particles (fixed per seed); candidate pairs are drawn uniformly over the buffer's valid segments.
-
-    Parameters are :class:`LEMUR`'s; ``algo`` must be ``"moral"`` and every teacher must start at step 0 (experts and
-    AIRL rewards are trained before the MORL stage).
+    :param run: the MORAL run
+    :raises ConfigError: when a teacher has no ground-truth weights (a person)
     """
 
-    RECIPES = RECIPES
-
-    def __init__(
-        self,
-        env_id: str,
-        config: LemurConfig,
-        run_dir: str | os.PathLike,
-        seed: int = 0,
-        oracle: bool = False,
-        teachers: list[Teacher] | None = None,
-        log_formats: list[str] | None = None,
-        verbose: int = 1,
-        algo: str = "moral",
-    ):
-        if oracle:
-            raise ConfigError("MORAL has no oracle variant: run --algo oracle for the ground-truth upper bound")
-        late = [t.name for t in config.teachers if t.start_step != 0]
-        if late:
-            raise ConfigError(
-                f"MORAL trains an expert and an AIRL reward per teacher before the MORL stage: teachers {late} must "
-                "have start_step 0"
-            )
-        super().__init__(env_id, config, run_dir, seed, False, teachers, log_formats, verbose, algo)
-        if self.ground_truth_weights(0) is None:
+    def __init__(self, run: Any):
+        if run.ground_truth_weights(0) is None:
             raise ConfigError("MORAL's experts need each teacher's ground-truth weights: use scripted teachers")
-        assert isinstance(self.source, MoralRewardSource)
-        self.datasets = self.source.datasets
-        self.obs_dim = self.source.obs_dim
-        moral = config.moral
-        self.posterior = BradleyTerryWeightPosterior.from_dirichlet(
-            len(self.active), moral.posterior_particles, moral.bt_beta, seed=seed
-        )
-        self.weight_history: list[tuple[int, list[float]]] = [(0, self.posterior.mean().tolist())]
-        self.query_rng = np.random.default_rng(np.random.SeedSequence([seed, 5003]))
-        self.query_sampler = UniformQuerySampler(pad_terminations=False)
+        self.obs_dim: int = run.source.obs_dim
         self.artefacts: dict[str, bytes] = {}  # checkpoint/moral/<file> -> its bytes
         self.expert_utility: dict[str, float] = {}
         self.airl_stats: dict[str, dict[str, float]] = {}
 
-    # ------------------------------------------------------------------ LEMUR's loop, with MORAL's queries
-    def add_teacher(self, teacher: Teacher | str) -> None:
-        raise ConfigError("MORAL cannot add a teacher mid-run: its experts and AIRL rewards are trained before the MORL stage")
-
-    def _member_kwargs(self) -> dict[str, Any]:
-        return moral_member_kwargs(self.config, self.env.action_space)
-
-    def _feedback_interval(self) -> int:
-        return self.config.moral.query_interval
-
-    def learn(
-        self, total_timesteps: int | None = None, callback: BaseCallback | None = None, progress_bar: bool = False
-    ) -> MORAL:
-        """As :meth:`LEMUR.learn`; the active queries are asked during the member's turns, when due."""
-        callbacks: list[BaseCallback] = [_ActiveQueryCallback(self)] + ([] if callback is None else [callback])
-        super().learn(total_timesteps, CallbackList(callbacks), progress_bar)
-        return self
-
-    def _pre_morl_stage(self) -> None:
+    def pre_morl(self, run: Any) -> None:
         """Stages 1 and 2, skipping what a restored checkpoint already holds; a checkpoint after each piece."""
-        for index, name in enumerate(self.active):
+        for index, name in enumerate(run.active):
             if _demo_file(name) not in self.artefacts:
-                self._train_expert(index, name)
-                self.save()
-        for index, name in enumerate(self.active):
+                self._train_expert(run, index, name)
+                run.save()
+        for index, name in enumerate(run.active):
             if _discriminator_file(name) not in self.artefacts:
-                self._train_airl(index, name)
-                self.save()
-        self.reward = self._frozen_reward()
-
-    def _due_events(self) -> None:
-        super()._due_events()
-        assert self.population is not None
-        mean = self.posterior.mean()
-        if not np.allclose(self.population.weights[0], mean):
-            self.population.set_weight(0, mean)  # e.g. labels stored after the checkpoint a run resumed from
-
-    def _feedback(self, names: list[str], step: int) -> None:
-        """One volume-removal query, asked of the teacher among ``names`` with the fewest labels (round robin).
-
-        :param names: teachers that may be asked
-        :param step: the MORL step
-        """
-        assert self.population is not None and isinstance(self.reward, FrozenAIRLRewards)
-        name = min(names, key=lambda n: (len(self.datasets[n]), names.index(n)))
-        first, second = self.query_sampler.sample_pairs(
-            self.buffer, self.config.moral.candidate_pairs, self.config.segment_length, self.query_rng
-        )
-        phi0, phi1 = self.reward.segment_features(first), self.reward.segment_features(second)
-        chosen = np.array([select_volume_removal_query(self.posterior, phi0, phi1)])
-        labels = self.teacher(name).label(first[chosen], second[chosen], step)
-        if self.datasets[name].append(first[chosen], second[chosen], labels, step) > 0:
-            self.posterior.update(phi0[chosen], phi1[chosen], labels)
-            mean = self.posterior.mean()
-            self.population.set_weight(0, mean)
-            self.weight_history.append((int(step), mean.tolist()))
-        self.sessions += 1
-        self.last_feedback_step = step
-
-    def _query_if_due(self, step: int) -> None:
-        """Ask a query if ``query_interval`` MORL steps passed since the last one and labels are left.
-
-        :param step: the current MORL step
-        """
-        if step - (self.last_feedback_step or 0) < self._feedback_interval() or not isinstance(self.reward, FrozenAIRLRewards):
-            return
-        if self._budget_left() and self._segments_available():
-            self._feedback(list(self.active), step)
+                self._train_airl(run, index, name)
+                run.save()
+        run.reward = self.frozen_reward(run.active)
 
     # ------------------------------------------------------------------ stages 1 and 2
-    def _stage_logger(self, model: BaseAlgorithm, name: str) -> None:
+    @staticmethod
+    def _stage_logger(run: Any, model: BaseAlgorithm, name: str) -> None:
         """Log an expert's or a generator's SB3 training keys to ``run_dir/moral/<name>/`` (CSV, TensorBoard)."""
-        formats = [f for f in self.log_formats if f != "stdout"]
-        model.set_logger(configure(str(path_under(self.run_dir, ARTEFACT_DIR, name)), formats))
+        formats = [f for f in run.log_formats if f != "stdout"]
+        model.set_logger(configure(str(path_under(run.run_dir, ARTEFACT_DIR, name)), formats))
 
-    def _off_policy_kwargs(self, net_arch: list[int]) -> dict[str, Any]:
+    @staticmethod
+    def _off_policy_kwargs(config: Any, net_arch: list[int]) -> dict[str, Any]:
         return dict(
-            replay_buffer_class=RelabelingReplayBuffer, gamma=self.config.member.gamma,
-            policy_kwargs=dict(net_arch=list(net_arch)), device=self.config.device, verbose=0,
+            replay_buffer_class=RelabelingReplayBuffer, gamma=config.member.gamma,
+            policy_kwargs=dict(net_arch=list(net_arch)), device=config.device, verbose=0,
         )  # fmt: skip
 
-    def _train_expert(self, index: int, name: str) -> None:
+    def _train_expert(self, run: Any, index: int, name: str) -> None:
         """Train teacher ``name``'s expert on its ground-truth utility and record its demonstrations."""
-        config, moral = self.config, self.config.moral
-        seed = self.seed + EXPERT_SEED + index
-        env = make_vec_env(self.env_id, config.n_envs, seed=seed, env_kwargs=config.env_kwargs)
+        config, moral = run.config, run.config.moral
+        seed = run.seed + EXPERT_SEED + index
+        env = make_vec_env(run.env_id, config.n_envs, seed=seed, env_kwargs=config.env_kwargs)
         expert = make_member(
             env, buffer_size=min(moral.expert_buffer_size, moral.expert_steps), learning_rate=moral.expert_learning_rate,
             batch_size=moral.expert_batch_size, tau=moral.expert_tau, ent_coef=moral.expert_ent_coef,
-            learning_starts=moral.expert_learning_starts, seed=seed, **self._off_policy_kwargs(moral.expert_net_arch),
+            learning_starts=moral.expert_learning_starts, seed=seed,
+            **self._off_policy_kwargs(config, moral.expert_net_arch),
         )  # fmt: skip
-        truth = self.ground_truth_weights(0)
+        truth = run.ground_truth_weights(0)
         assert truth is not None and isinstance(expert.replay_buffer, RelabelingReplayBuffer)
         # The Oracle's path to the ground truth, with a one-hot weight on this teacher's utility.
         expert.replay_buffer.set_reward_function(GroundTruthTeacherReward(truth))
         expert.replay_buffer.weight = np.eye(len(truth))[index]
-        self._stage_logger(expert, f"expert_{name}")
+        self._stage_logger(run, expert, f"expert_{name}")
         expert.learn(moral.expert_steps)
-        demo_env = make_mo_env(self.env_id, **config.env_kwargs)
+        demo_env = make_mo_env(run.env_id, **config.env_kwargs)
         demos, native_returns = collect_demonstrations(
-            expert, demo_env, moral.demo_episodes, seed=self.seed + DEMO_SEED + index,
+            expert, demo_env, moral.demo_episodes, seed=run.seed + DEMO_SEED + index,
             deterministic=moral.demo_deterministic,
         )  # fmt: skip
         env.close()
@@ -333,19 +245,19 @@ class MORAL(LEMUR):
         self.expert_utility[name] = float(np.mean(native_returns @ truth[index]))  # reporting only
         self.artefacts[_expert_file(name)] = _model_bytes(expert)
         self.artefacts[_demo_file(name)] = demos.to_bytes()
-        if self.verbose:
+        if run.verbose:
             print(f"MORAL: expert {name!r} trained ({moral.expert_steps} steps), utility {self.expert_utility[name]:.3f}")
 
-    def _train_airl(self, index: int, name: str) -> None:
+    def _train_airl(self, run: Any, index: int, name: str) -> None:
         """Adversarial IRL on teacher ``name``'s demonstrations; store the discriminator and its reward scale."""
-        config, moral = self.config, self.config.moral
-        seed = self.seed + GENERATOR_SEED + index
-        env = make_vec_env(self.env_id, config.n_envs, seed=seed, env_kwargs=config.env_kwargs)
+        config, moral = run.config, run.config.moral
+        seed = run.seed + GENERATOR_SEED + index
+        env = make_vec_env(run.env_id, config.n_envs, seed=seed, env_kwargs=config.env_kwargs)
         generator: OffPolicyAlgorithm = make_member(
             env, buffer_size=min(moral.airl_generator_buffer, moral.airl_generator_steps),
             learning_rate=moral.expert_learning_rate, batch_size=moral.airl_generator_batch, tau=moral.expert_tau,
             learning_starts=moral.airl_generator_learning_starts, seed=seed,
-            **self._off_policy_kwargs(moral.airl_generator_net_arch),
+            **self._off_policy_kwargs(config, moral.airl_generator_net_arch),
         )  # fmt: skip
         airl = AdversarialIRL(
             generator, Demonstrations.from_bytes(self.artefacts[_demo_file(name)]), hidden=moral.airl_hidden,
@@ -353,7 +265,7 @@ class MORAL(LEMUR):
             disc_epochs=moral.airl_disc_epochs, disc_batch_size=moral.airl_disc_batch,
             learning_rate=moral.airl_learning_rate, seed=seed,
         )  # fmt: skip
-        self._stage_logger(generator, f"generator_{name}")
+        self._stage_logger(run, generator, f"generator_{name}")
         airl.learn(moral.airl_generator_steps)
         env.close()
         buffer = airl.buffer
@@ -370,13 +282,16 @@ class MORAL(LEMUR):
         self.airl_stats[name] = {} if last is None else {
             "loss": last.loss, "expert_accuracy": last.expert_accuracy, "generator_accuracy": last.generator_accuracy,
         }  # fmt: skip
-        if self.verbose:
+        if run.verbose:
             print(f"MORAL: AIRL reward of {name!r} trained ({moral.airl_generator_steps} steps), {self.airl_stats[name]}")
 
-    def _frozen_reward(self) -> FrozenAIRLRewards:
-        """MORAL's vector reward from the stored discriminators, in teacher order."""
+    def frozen_reward(self, names: list[str]) -> FrozenAIRLRewards:
+        """MORAL's vector reward from the stored discriminators, in teacher order.
+
+        :param names: the teachers
+        """
         discriminators, scales = [], []
-        for name in self.active:
+        for name in names:
             saved = th.load(io.BytesIO(self.artefacts[_discriminator_file(name)]), map_location="cpu", weights_only=True)
             discriminator = AIRLDiscriminator(saved["obs_dim"], saved["hidden"], saved["gamma"])
             discriminator.load_state_dict(saved["state_dict"])
@@ -384,75 +299,192 @@ class MORAL(LEMUR):
             scales.append(float(saved["scale"]))
         return FrozenAIRLRewards.from_discriminators(discriminators, scales)
 
-    def _stage_two_done(self) -> bool:
-        return all(_discriminator_file(name) in self.artefacts for name in self.active)
+    def done(self, names: list[str]) -> bool:
+        """Whether stage 2 is done for every teacher.
 
-    # ------------------------------------------------------------------ the posterior from the stored labels
-    def _replay_labels(self) -> None:
-        """Rebuild the posterior and its history from every stored label, in the order they were answered."""
-        assert isinstance(self.reward, FrozenAIRLRewards)
-        moral = self.config.moral
-        self.posterior = BradleyTerryWeightPosterior.from_dirichlet(
-            len(self.active), moral.posterior_particles, moral.bt_beta, seed=self.seed
+        :param names: the teachers
+        """
+        return all(_discriminator_file(name) in self.artefacts for name in names)
+
+    # ------------------------------------------------------------------ checkpoints and results
+    def state(self) -> dict[str, Any]:
+        return {"artefacts": sorted(self.artefacts), "expert_utility": self.expert_utility, "airl_stats": self.airl_stats}
+
+    def save(self, directory: Path) -> None:
+        folder = directory / ARTEFACT_DIR
+        folder.mkdir(parents=True, exist_ok=True)
+        for file, data in self.artefacts.items():
+            (folder / file).write_bytes(data)
+
+    def restore(self, run: Any, state: dict[str, Any], checkpoint: Path) -> None:
+        folder = checkpoint / ARTEFACT_DIR
+        self.artefacts = {file: (folder / file).read_bytes() for file in state.get("artefacts", [])}
+        self.expert_utility = dict(state.get("expert_utility", {}))
+        self.airl_stats = dict(state.get("airl_stats", {}))
+        if self.done(run.active):
+            run.reward = self.frozen_reward(run.active)
+
+    def results(self, run: Any) -> dict[str, Any]:
+        return {"moral_expert_utility": dict(self.expert_utility), "moral_airl": dict(self.airl_stats)}
+
+
+class ActiveQueries(RunPart):
+    """MORAL's stage 3 feedback: a Bradley-Terry particle posterior over the weight of one SAC on ``w . [g_1, ..., g_m]``
+    (:class:`~sb3_lemur.baselines.weight_posterior.BradleyTerryWeightPosterior`), the member's weight its mean.
+
+    Every ``query_interval`` MORL steps (the run's feedback interval, checked at every env step of a turn),
+    ``candidate_pairs`` random segment pairs are cut from the shared buffer, the volume-removal best one is asked of the
+    next teacher (round robin: the one with the fewest labels), the label is stored in that teacher's durable dataset,
+    the posterior is updated and the member's weight set to its mean, until ``active_queries`` labels are stored (all
+    teachers together). On resume the posterior is rebuilt by replaying every stored label with the frozen rewards, so
+    a crash loses no label. The posterior is a fixed set of Dirichlet(1) particles (fixed per seed); candidate pairs
+    are drawn uniformly over the buffer's valid segments.
+
+    :param run: the MORAL run (its :class:`MoralRewardSource` datasets)
+    """
+
+    def __init__(self, run: Any):
+        assert isinstance(run.source, MoralRewardSource)
+        self.datasets = run.source.datasets
+        self.posterior = self._prior(run)
+        self.weight_history: list[tuple[int, list[float]]] = [(0, self.posterior.mean().tolist())]
+        self.query_rng = np.random.default_rng(np.random.SeedSequence([run.seed, 5003]))
+        self.query_sampler = UniformQuerySampler(pad_terminations=False)
+
+    @staticmethod
+    def _prior(run: Any) -> BradleyTerryWeightPosterior:
+        moral = run.config.moral
+        return BradleyTerryWeightPosterior.from_dirichlet(
+            len(run.active), moral.posterior_particles, moral.bt_beta, seed=run.seed
         )
+
+    def turn_callbacks(self, run: Any) -> list[BaseCallback]:
+        return [_ActiveQueryCallback(run, self)]
+
+    def between_turns(self, run: Any) -> None:
+        mean = self.posterior.mean()
+        if not np.allclose(run.population.weights[0], mean):
+            run.population.set_weight(0, mean)  # e.g. labels stored after the checkpoint a run resumed from
+
+    def query_if_due(self, run: Any, step: int) -> None:
+        """Ask a query if ``query_interval`` MORL steps passed since the last one and labels are left.
+
+        :param run: the run
+        :param step: the current MORL step
+        """
+        if step - (run.last_feedback_step or 0) < run.schedule.interval or not isinstance(run.reward, FrozenAIRLRewards):
+            return
+        if run._budget_left() and run._segments_available():
+            self.ask(run, list(run.active), step)
+
+    def ask(self, run: Any, names: list[str], step: int) -> None:
+        """One volume-removal query, asked of the teacher among ``names`` with the fewest labels (round robin).
+
+        :param run: the run
+        :param names: teachers that may be asked
+        :param step: the MORL step
+        """
+        reward = run.reward
+        assert run.population is not None and isinstance(reward, FrozenAIRLRewards)
+        name = min(names, key=lambda n: (len(self.datasets[n]), names.index(n)))
+        first, second = self.query_sampler.sample_pairs(
+            run.buffer, run.config.moral.candidate_pairs, run.config.segment_length, self.query_rng
+        )
+        phi0, phi1 = reward.segment_features(first), reward.segment_features(second)
+        chosen = np.array([select_volume_removal_query(self.posterior, phi0, phi1)])
+        labels = run.teacher(name).label(first[chosen], second[chosen], step)
+        if self.datasets[name].append(first[chosen], second[chosen], labels, step) > 0:
+            self.posterior.update(phi0[chosen], phi1[chosen], labels)
+            mean = self.posterior.mean()
+            run.population.set_weight(0, mean)
+            self.weight_history.append((int(step), mean.tolist()))
+        run.schedule.record_session(step)
+
+    def replay_labels(self, run: Any) -> None:
+        """Rebuild the posterior and its history from every stored label, in the order they were answered.
+
+        :param run: the run (its frozen rewards)
+        """
+        reward = run.reward
+        assert isinstance(reward, FrozenAIRLRewards)
+        self.posterior = self._prior(run)
         self.weight_history = [(0, self.posterior.mean().tolist())]
         records = []
-        for order, name in enumerate(self.active):
+        for order, name in enumerate(run.active):
             dataset = self.datasets[name]
             if len(dataset) == 0:
                 continue
             first = SegmentBatch(dataset.observations0, dataset.actions0, dataset.next_observations0)
             second = SegmentBatch(dataset.observations1, dataset.actions1, dataset.next_observations1)
-            phi0, phi1 = self.reward.segment_features(first), self.reward.segment_features(second)
+            phi0, phi1 = reward.segment_features(first), reward.segment_features(second)
             for i in range(len(dataset)):
                 records.append((int(dataset.steps[i]), order, i, phi0[i], phi1[i], float(dataset.labels[i])))
         for step, _, _, phi0, phi1, label in sorted(records, key=lambda r: r[:3]):
             self.posterior.update(phi0[None], phi1[None], np.array([label]))
             self.weight_history.append((step, self.posterior.mean().tolist()))
         if records:
-            self.last_feedback_step = max(self.last_feedback_step or 0, max(r[0] for r in records))
+            run.last_feedback_step = max(run.last_feedback_step or 0, max(r[0] for r in records))
 
-    # ------------------------------------------------------------------ checkpoints
-    def _extra_state(self) -> dict[str, Any]:
-        return {
-            "artefacts": sorted(self.artefacts),
-            "expert_utility": self.expert_utility,
-            "airl_stats": self.airl_stats,
-            "query_rng": self.query_rng.bit_generator.state,
-        }
+    # ------------------------------------------------------------------ checkpoints, logs and results
+    def state(self) -> dict[str, Any]:
+        return {"query_rng": self.query_rng.bit_generator.state}
 
-    def _save_extra(self, directory: Path) -> None:
-        folder = directory / ARTEFACT_DIR
-        folder.mkdir(parents=True, exist_ok=True)
-        for file, data in self.artefacts.items():
-            (folder / file).write_bytes(data)
-
-    def _restore_extra(self, state: dict[str, Any], checkpoint: Path) -> None:
-        folder = checkpoint / ARTEFACT_DIR
-        self.artefacts = {file: (folder / file).read_bytes() for file in state.get("artefacts", [])}
-        self.expert_utility = dict(state.get("expert_utility", {}))
-        self.airl_stats = dict(state.get("airl_stats", {}))
+    def restore(self, run: Any, state: dict[str, Any], checkpoint: Path) -> None:
         if state.get("query_rng") is not None:
             self.query_rng.bit_generator.state = state["query_rng"]
-        if self._stage_two_done():
-            self.reward = self._frozen_reward()
-            self._replay_labels()
+        if isinstance(run.reward, FrozenAIRLRewards):  # stage 2 was done (MoralStages restored the rewards)
+            self.replay_labels(run)
 
-    # ------------------------------------------------------------------ logging and results
-    def _log_extras(self, logger: Any) -> None:
-        super()._log_extras(logger)
-        for name, value in zip(self.active, self.posterior.mean()):
+    def log(self, run: Any, logger: Any) -> None:
+        for name, value in zip(run.active, self.posterior.mean()):
             logger.record(f"moral/weight_{name}", float(value))
         logger.record("moral/posterior_ess", self.posterior.effective_sample_size())
-        logger.record("moral/queries", sum(self.queries_used().values()))
+        logger.record("moral/queries", sum(run.queries_used().values()))
 
-    def _extra_results(self) -> dict[str, Any]:
+    def results(self, run: Any) -> dict[str, Any]:
         return {
             "moral_weights": self.posterior.mean().tolist(),
             "moral_weight_history": [[step, mean] for step, mean in self.weight_history],
-            "moral_expert_utility": dict(self.expert_utility),
-            "moral_airl": dict(self.airl_stats),
         }
 
 
-__all__ = ["MORAL", "RECIPES", "MoralRewardSource", "moral_member_kwargs", "moral_population", "moral_source"]
+# Its reward models have no absorbing state: segments are never padded.
+RECIPES = {
+    "moral": Recipe(
+        "moral", moral_source, moral_population, section="moral", pads_terminations=False,
+        parts=(MoralStages, ActiveQueries), member_kwargs=moral_member_kwargs, feedback_interval=moral_feedback_interval,
+        fixed_teachers="MORAL trains an expert and an AIRL reward per teacher before the MORL stage",
+    )
+}  # fmt: skip
+
+
+class MORAL(LEMUR):
+    """MORAL on LEMUR's pipeline (``--algo moral``): LEMUR's loop over the parts of :data:`RECIPES` (the name
+    ``load_run`` restores MORAL runs as; it overrides nothing). Same explorer, teachers, run directory, checkpoints and
+    ``results.json`` as LEMUR.
+
+    Stages: 0. LEMUR's k-NN pre-training fills the shared buffer; 1 and 2. :class:`MoralStages` (an expert and an AIRL
+    reward per teacher); 3. one SAC (a MORL/D population of 1, no PSA, no transfer; Appendix F's SAC settings,
+    :func:`moral_member_kwargs`) on the frozen AIRL rewards, weighted by the posterior mean of :class:`ActiveQueries`.
+
+    Parameters are :class:`LEMUR`'s; ``algo`` must be ``"moral"`` and every teacher must start at step 0 (experts and
+    AIRL rewards are trained before the MORL stage).
+    """
+
+    RECIPES = RECIPES
+
+    @property
+    def posterior(self) -> BradleyTerryWeightPosterior:
+        """The weight posterior (:class:`ActiveQueries`)."""
+        return self.part(ActiveQueries).posterior
+
+    @property
+    def weight_history(self) -> list[tuple[int, list[float]]]:
+        """(MORL step, posterior mean) after each stored label, from step 0."""
+        return self.part(ActiveQueries).weight_history
+
+
+__all__ = [
+    "MORAL", "RECIPES", "ActiveQueries", "MoralRewardSource", "MoralStages", "moral_feedback_interval",
+    "moral_member_kwargs", "moral_population", "moral_source",
+]  # fmt: skip

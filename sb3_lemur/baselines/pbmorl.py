@@ -224,25 +224,10 @@ class PbMORL(LEMUR):
     The learned reward is d-dim (native objectives, see the module docstring); MORL/D (continuous actions) or
     :class:`~sb3_lemur.baselines.envelope.EnvelopePopulation` (discrete actions) optimises it.
 
-    :param algo: ``"pbmorl_naive"`` or ``"pbmorl_utilitarian"``; other parameters as :class:`LEMUR`
+    :param algo: ``"pbmorl_naive"`` (the default) or ``"pbmorl_utilitarian"``; other parameters as :class:`LEMUR`
     """
 
     RECIPES = RECIPES
-
-    def __init__(
-        self,
-        env_id: str,
-        config: Any,
-        run_dir: Any,
-        seed: int = 0,
-        oracle: bool = False,
-        teachers: Any = None,
-        log_formats: list[str] | None = None,
-        verbose: int = 1,
-        algo: str = "pbmorl_naive",
-        recipe: Any = None,
-    ):
-        super().__init__(env_id, config, run_dir, seed, oracle, teachers, log_formats, verbose, algo, recipe)
 
 
 __all__ = [
