@@ -13,6 +13,7 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.utils import get_device
 from stable_baselines3.common.vec_env import VecNormalize
 
+from sb3_lemur.delegation import Delegated
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.scalarization import check_weight, scalarize
 
@@ -408,76 +409,21 @@ class MemberBufferView(ReplayBuffer):
         # SB3's load_replay_buffer moves a loaded buffer to the algorithm's device: the storage is what samples.
         self.storage.device = get_device(value)
 
-    @property
-    def optimize_memory_usage(self) -> bool:  # type: ignore[override]  # read-only: the storage's
-        """Always False (segments need ``next_observations``)."""
-        return self.storage.optimize_memory_usage
-
-    @property
-    def handle_timeout_termination(self) -> bool:  # type: ignore[override]  # read-only: the storage's
-        """Whether timeouts are stored apart from terminations (as SB3)."""
-        return self.storage.handle_timeout_termination
-
-    @property
-    def scalarization(self) -> str:
-        """The storage's scalarisation of the vector reward (``"ws"`` or ``"tchebycheff"``)."""
-        return self.storage.scalarization
-
-    @property
-    def reward_function(self) -> TransitionReward | None:
-        """The storage's vector reward."""
-        return self.storage.reward_function
-
-    # ------------------------------------------------------------------ the storage's arrays (shared, never copied)
-    @property
-    def observations(self) -> np.ndarray:  # type: ignore[override]  # read-only: the storage's
-        """(buffer_size, n_envs, *obs_shape) observations."""
-        return self.storage.observations
-
-    @property
-    def next_observations(self) -> np.ndarray:  # type: ignore[override]  # read-only: the storage's
-        """(buffer_size, n_envs, *obs_shape) next observations."""
-        return self.storage.next_observations
-
-    @property
-    def actions(self) -> np.ndarray:  # type: ignore[override]  # read-only: the storage's
-        """(buffer_size, n_envs, action_dim) actions."""
-        return self.storage.actions
-
-    @property
-    def rewards(self) -> np.ndarray:  # type: ignore[override]  # read-only: the storage's
-        """(buffer_size, n_envs) zeros: the env's scalar reward is never stored."""
-        return self.storage.rewards
-
-    @property
-    def dones(self) -> np.ndarray:  # type: ignore[override]  # read-only: the storage's
-        """(buffer_size, n_envs) episode ends."""
-        return self.storage.dones
-
-    @property
-    def timeouts(self) -> np.ndarray:  # type: ignore[override]  # read-only: the storage's
-        """(buffer_size, n_envs) episode ends by truncation."""
-        return self.storage.timeouts
-
-    @property
-    def native_rewards(self) -> np.ndarray:
-        """(buffer_size, n_envs, d) ground truth, for teachers and evaluation only."""
-        return self.storage.native_rewards
-
-    @property
-    def episode_ids(self) -> np.ndarray:
-        """(buffer_size, n_envs) episode ids."""
-        return self.storage.episode_ids
-
-    @property
-    def reward_cache(self) -> np.ndarray:
-        """(buffer_size, n_envs, m) cached learned vector rewards."""
-        return self.storage.reward_cache
-
-    @property
-    def cache_versions(self) -> np.ndarray:
-        """(buffer_size, n_envs) reward version of each cache entry."""
-        return self.storage.cache_versions
+    # Read-only: the storage's settings and its arrays (shared, never copied).
+    optimize_memory_usage = Delegated[bool]("storage", "Always False (segments need ``next_observations``).")
+    handle_timeout_termination = Delegated[bool]("storage", "Whether timeouts are stored apart from terminations.")
+    scalarization = Delegated[str]("storage", "The scalarisation of the vector reward (``ws`` or ``tchebycheff``).")
+    reward_function = Delegated[TransitionReward | None]("storage", "The storage's vector reward.")
+    observations = Delegated[np.ndarray]("storage", "(buffer_size, n_envs, *obs_shape) observations.")
+    next_observations = Delegated[np.ndarray]("storage", "(buffer_size, n_envs, *obs_shape) next observations.")
+    actions = Delegated[np.ndarray]("storage", "(buffer_size, n_envs, action_dim) actions.")
+    rewards = Delegated[np.ndarray]("storage", "(buffer_size, n_envs) zeros: the env's scalar reward is never stored.")
+    dones = Delegated[np.ndarray]("storage", "(buffer_size, n_envs) episode ends.")
+    timeouts = Delegated[np.ndarray]("storage", "(buffer_size, n_envs) episode ends by truncation.")
+    native_rewards = Delegated[np.ndarray]("storage", "(buffer_size, n_envs, d) ground truth, for teachers and evaluation.")
+    episode_ids = Delegated[np.ndarray]("storage", "(buffer_size, n_envs) episode ids.")
+    reward_cache = Delegated[np.ndarray]("storage", "(buffer_size, n_envs, m) cached learned vector rewards.")
+    cache_versions = Delegated[np.ndarray]("storage", "(buffer_size, n_envs) reward version of each cache entry.")
 
     # ------------------------------------------------------------------ storage and sampling, through the storage
     def add(self, *args: Any, **kwargs: Any) -> None:

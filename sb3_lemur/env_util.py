@@ -85,8 +85,10 @@ def collect_random(buffer: RelabelingReplayBuffer, env: VecEnv, n_steps: int, se
     env.action_space.seed(seed)
     obs = env.reset()
     for _ in range(n_steps):
+        assert isinstance(obs, np.ndarray), "the relabelling buffer stores array observations (a Box space)"
         actions = np.stack([env.action_space.sample() for _ in range(env.num_envs)])
         next_obs, rewards, dones, infos = env.step(actions)
+        assert isinstance(next_obs, np.ndarray)
         real_next = next_obs.copy()
         for i, done in enumerate(dones):
             if done and infos[i].get("terminal_observation") is not None:

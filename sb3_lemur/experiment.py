@@ -64,7 +64,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Generator
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from contextlib import closing
 from dataclasses import dataclass
@@ -490,7 +490,7 @@ def _label(spec: RunSpec) -> str:
 Jobs = list[tuple[int, RunSpec]]  # (index in the plan, run) pairs to carry out
 
 
-def _run_local(jobs: Jobs, threads: int, max_procs: int, launcher: Launcher) -> Iterator[tuple[int, RunOutcome]]:
+def _run_local(jobs: Jobs, threads: int, max_procs: int, launcher: Launcher) -> Generator[tuple[int, RunOutcome], None, None]:
     """The local backend: :func:`execute` in ``max_procs`` threads here; yields the outcomes as they finish."""
     pool = ThreadPoolExecutor(max_workers=max_procs)
     futures = {pool.submit(execute, spec, threads, launcher): index for index, spec in jobs}
@@ -533,7 +533,7 @@ def _ray_outcome(ray: Any, ref: Any, spec: RunSpec, threads: int, launcher: Laun
 
 def _run_on_ray(
     jobs: Jobs, threads: int, max_procs: int, launcher: Launcher, address: str | None
-) -> Iterator[tuple[int, RunOutcome]]:
+) -> Generator[tuple[int, RunOutcome], None, None]:
     """The ray backend: each job one Ray task of ``threads`` CPUs running :func:`execute`, at most ``max_procs`` in
     flight; yields the outcomes as they finish (``ray.wait``)."""
     ray = import_ray()

@@ -6,8 +6,8 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
@@ -194,10 +194,37 @@ class KNNStateEntropyReward(TransitionReward):
         reward = self.distances(next_observations)
         if self.normalize:
             self.stats.update(reward.detach().cpu().numpy().astype(np.float64))
-            reward = reward / float(max(np.sqrt(self.stats.var), 1e-8))
+            reward = reward / max(float(np.sqrt(self.stats.var)), 1e-8)
         if self.log_distance:
             reward = th.log(self.log_offset + reward)
         return reward[:, None]
+
+
+def entropy_kwargs(config: Any) -> dict[str, Any]:
+    """The :class:`KNNStateEntropyReward` arguments of a run's ``explorer`` config section.
+
+    :param config: the run's configuration
+    """
+    explorer = config.explorer
+    return dict(k=explorer.k, log_distance=explorer.log_distance, max_reference=explorer.max_reference)
+
+
+def explorer_of_config(env: GymEnv, config: Any, seed: int) -> tuple[OffPolicyAlgorithm, RelabelingReplayBuffer]:
+    """A run's explorer and its buffer (to be shared by the whole run), from its config's ``explorer`` section.
+
+    :param env: the run's training env
+    :param config: the run's configuration
+    :param seed: the run seed
+    """
+    explorer = config.explorer
+    return make_explorer(
+        env, buffer_size=config.buffer_size, seed=seed, entropy_kwargs=entropy_kwargs(config),
+        batch_size=explorer.batch_size, learning_rate=explorer.learning_rate, learning_starts=explorer.learning_starts,
+        policy_kwargs=dict(net_arch=explorer.net_arch),
+        # Pre-training always relabels its k-NN reward; ``population.relabel`` applies to the MORL stage only.
+        replay_buffer_kwargs=dict(relabel=True, scalarization=config.population.scalarization),
+        device=config.device, verbose=0,
+    )  # fmt: skip
 
 
 def make_explorer(
@@ -207,7 +234,7 @@ def make_explorer(
     entropy_kwargs: dict[str, Any] | None = None,
     policy: str = "MlpPolicy",
     **sac_kwargs: Any,
-) -> tuple[SAC, RelabelingReplayBuffer]:
+) -> tuple[OffPolicyAlgorithm, RelabelingReplayBuffer]:
     """The pre-training explorer: an SB3 ``SAC`` whose relabelling buffer rewards it with the k-NN state entropy.
 
     The buffer is a :class:`~sb3_lemur.buffers.RelabelingReplayBuffer` with weight ``[1.0]``; the
@@ -254,7 +281,7 @@ def make_explorer(
 
 
 def pretrain(
-    explorer: SAC, total_timesteps: int, callback: MaybeCallback = None, progress_bar: bool = False
+    explorer: OffPolicyAlgorithm, total_timesteps: int, callback: MaybeCallback = None, progress_bar: bool = False
 ) -> RelabelingReplayBuffer:
     """Run the explorer for ``total_timesteps`` more env steps (calls accumulate) and return its filled buffer.
 

@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -26,13 +24,14 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.utils import set_random_seed
 
 from sb3_lemur.config import ConfigError, LemurConfig
+from sb3_lemur.delegation import Delegated
 from sb3_lemur.env_util import make_mo_env, make_vec_env, reward_space_of
-from sb3_lemur.exploration import make_explorer, pretrain
+from sb3_lemur.exploration import explorer_of_config, pretrain
 from sb3_lemur.human.labelling import serve_labelling
 from sb3_lemur.human.teacher import HumanTeacher
 from sb3_lemur.morld.batched import check_batched_engine
-from sb3_lemur.morld.population import PopulationProgress
-from sb3_lemur.populations import Population
+from sb3_lemur.morld.front import morl_progress
+from sb3_lemur.populations import Population, closest_member, front_table
 from sb3_lemur.preferences.schedule import FeedbackSchedule
 from sb3_lemur.preferences.segments import valid_segment_starts
 from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
@@ -144,20 +143,7 @@ class LEMUR:
         self.wall_time_s = 0.0
         self.last_alignment: dict[str, Any] | None = None
         self.explorer: Any
-        self.explorer, self.buffer = make_explorer(
-            self.env,
-            buffer_size=config.buffer_size,
-            seed=seed,
-            entropy_kwargs=self._entropy_kwargs(),
-            batch_size=config.explorer.batch_size,
-            learning_rate=config.explorer.learning_rate,
-            learning_starts=config.explorer.learning_starts,
-            policy_kwargs=dict(net_arch=config.explorer.net_arch),
-            # Pre-training always relabels its k-NN reward; ``population.relabel`` applies to the MORL stage only.
-            replay_buffer_kwargs=dict(relabel=True, scalarization=config.population.scalarization),
-            device=config.device,
-            verbose=0,
-        )  # fmt: skip
+        self.explorer, self.buffer = explorer_of_config(self.env, config, seed)
         self.source: RewardSource = self._make_reward_source(TeacherPanel([self.teacher(n) for n in self.active]))
         self.population: Any = None  # a Population once pre-training is over
         if config.population.engine == "batched":
@@ -191,11 +177,14 @@ class LEMUR:
             if self.learner is not None and self.last_feedback_step is None and self._segments_available():
                 self._feedback(list(self.active), self.num_timesteps)  # the first session
                 self.save()
-            with self._turn_callbacks(target, callback, progress_bar) as callbacks:
+            callbacks = [c for part in self.parts for c in part.turn_callbacks(self)] + (
+                [] if callback is None else [callback]
+            )
+            with morl_progress(progress_bar, self.num_timesteps, target) as bar:
                 while self.num_timesteps < target:
                     self._due_events()  # teachers joining or changing; feedback when the schedule says so
                     steps = min(self.population.exchange_every, target - self.num_timesteps)
-                    if not self.population.train_turn(steps, CallbackList(list(callbacks))):  # one MORL/D turn
+                    if not self.population.train_turn(steps, CallbackList(callbacks + bar)):  # one MORL/D turn
                         break
                     for part in self.parts:
                         part.after_turn(self)
@@ -275,22 +264,6 @@ class LEMUR:
         freq = self.config.checkpoint_freq
         return freq > 0 and self.num_timesteps - self.last_checkpoint_step >= freq
 
-    @contextmanager
-    def _turn_callbacks(self, target: int, callback: BaseCallback | None, progress_bar: bool) -> Iterator[list[BaseCallback]]:
-        """The callbacks of every MORL turn: the caller's, and a progress bar over the MORL stage when asked for."""
-        callbacks = [c for part in self.parts for c in part.turn_callbacks(self)] + ([] if callback is None else [callback])
-        bar = None
-        if progress_bar and self.num_timesteps < target:
-            from tqdm.rich import tqdm
-
-            bar = tqdm(total=target, initial=self.num_timesteps, desc="LEMUR MORL/D")
-            callbacks.append(PopulationProgress(bar))
-        try:
-            yield callbacks
-        finally:
-            if bar is not None:
-                bar.close()
-
     # ------------------------------------------------------------------ the recipe's parts and their extension points
     def _make_reward_source(self, panel: TeacherPanel) -> RewardSource:
         """The recipe's reward source.
@@ -326,68 +299,23 @@ class LEMUR:
                 return part
         raise LookupError(f"--algo {self.algo} has no {kind.__name__}")
 
-    def _entropy_kwargs(self) -> dict[str, Any]:
-        explorer = self.config.explorer
-        return dict(k=explorer.k, log_distance=explorer.log_distance, max_reference=explorer.max_reference)
-
     # ------------------------------------------------------------------ the parts' state, as attributes
     @property
     def oracle(self) -> bool:
         """Whether the run trains on the teachers' ground-truth utilities (the Oracle's reward source)."""
         return isinstance(self.source, GroundTruthRewardSource)
 
-    @property
-    def learner(self) -> PreferenceRewardLearner | None:
-        """The preference learner of the reward source (None for the Oracle)."""
-        return self.source.learner
-
-    @property
-    def reward(self) -> Any:
-        """The vector reward the population optimises."""
-        return self.source.reward
-
-    @reward.setter
-    def reward(self, value: Any) -> None:
-        # Only a source whose reward comes later (MORAL's frozen AIRL rewards) has a settable one.
-        self.source.reward = value  # type: ignore[misc]
-
-    @property
-    def last_fit(self) -> dict[str, dict[str, Any]]:
-        """Summaries of the latest reward-model fits, per model."""
-        return self.source.last_fit
-
-    @property
-    def active(self) -> list[str]:
-        """The active teachers, in reward-component order."""
-        return self.schedule.active
-
-    @property
-    def all_teachers(self) -> list[Teacher]:
-        """Every configured teacher (active or not)."""
-        return self.schedule.teachers
-
-    @property
-    def start_steps(self) -> dict[str, int]:
-        """Teacher name -> the MORL step at which it joins."""
-        return self.schedule.start_steps
-
-    @property
-    def last_feedback_step(self) -> int | None:
-        """The MORL step of the last feedback session (None before the first)."""
-        return self.schedule.last_feedback_step
-
-    @last_feedback_step.setter
-    def last_feedback_step(self, value: int | None) -> None:
-        self.schedule.last_feedback_step = value
-
-    @property
-    def sessions(self) -> int:
-        """Feedback sessions so far."""
-        return self.schedule.sessions
-
-    @sessions.setter
-    def sessions(self, value: int) -> None:
-        self.schedule.sessions = value
+    # Read through the run, kept by the part that owns them (the reward source, the feedback schedule).
+    learner = Delegated[PreferenceRewardLearner | None]("source", "The reward source's preference learner (None: none).")
+    reward = Delegated[Any]("source", "The vector reward the population optimises.", writable=True)  # MORAL's: later
+    last_fit = Delegated[dict[str, dict[str, Any]]]("source", "Summaries of the latest reward-model fits, per model.")
+    active = Delegated[list[str]]("schedule", "The active teachers, in reward-component order.")
+    all_teachers = Delegated[list[Teacher]]("schedule", "Every configured teacher (active or not).", "teachers")
+    start_steps = Delegated[dict[str, int]]("schedule", "Teacher name -> the MORL step at which it joins.")
+    last_feedback_step = Delegated[int | None](
+        "schedule", "The MORL step of the last feedback session (None before the first).", writable=True
+    )
+    sessions = Delegated[int]("schedule", "Feedback sessions so far.", writable=True)
 
     @property
     def num_timesteps(self) -> int:
@@ -509,21 +437,7 @@ class LEMUR:
     # ------------------------------------------------------------------ use
     def pareto_front(self) -> list[dict[str, Any]]:
         """The members at the last evaluation: weight, learned and ground-truth returns, whether non-dominated."""
-        if self.population is None or not self.population.evaluations:
-            return []
-        report = self.population.report()
-        out = []
-        for i, evaluation in enumerate(self.population.evaluations):
-            out.append(
-                {
-                    "member": i,
-                    "weight": self.population.weights[i].tolist(),
-                    "learned_return": evaluation.learned_return.tolist(),
-                    "teacher_return": None if evaluation.teacher_return is None else evaluation.teacher_return.tolist(),
-                    "non_dominated": report.get("non_dominated", [None] * (i + 1))[i],
-                }
-            )
-        return out
+        return [] if self.population is None else front_table(self.population)
 
     def predict(
         self, observation: np.ndarray, weight: np.ndarray | None = None, deterministic: bool = True
@@ -536,12 +450,7 @@ class LEMUR:
         """
         if self.population is None:
             raise RuntimeError("LEMUR has no population yet: call learn() first")
-        m = self.population.m
-        target = np.full(m, 1.0 / m) if weight is None else np.asarray(weight, dtype=np.float32)
-        if target.shape != (m,):
-            raise ValueError(f"weight has shape {target.shape}, expected ({m},): one entry per teacher")
-        index = int(np.argmin(np.linalg.norm(self.population.weights - target, axis=1)))
-        return self.population.members[index].predict(observation, deterministic=deterministic)
+        return closest_member(self.population, weight).predict(observation, deterministic=deterministic)
 
     # ------------------------------------------------------------------ checkpoints
     def save(self, path: str | os.PathLike | None = None) -> None:

@@ -146,4 +146,42 @@ def single_policy_population(lemur: Any) -> MORLDPopulation:
     return build_morld(lemur, single=True)
 
 
-__all__ = ["Population", "PopulationFactory", "build_morld", "member_kwargs", "morld_population", "single_policy_population"]
+def front_table(population: Population) -> list[dict[str, Any]]:
+    """The members at the population's last evaluation: weight, learned and ground-truth returns, whether
+    non-dominated (empty before any evaluation).
+
+    :param population: the population
+    """
+    if not population.evaluations:
+        return []
+    report = population.report()
+    return [
+        {
+            "member": i,
+            "weight": population.weights[i].tolist(),
+            "learned_return": evaluation.learned_return.tolist(),
+            "teacher_return": None if evaluation.teacher_return is None else evaluation.teacher_return.tolist(),
+            "non_dominated": report.get("non_dominated", [None] * (i + 1))[i],
+        }
+        for i, evaluation in enumerate(population.evaluations)
+    ]
+
+
+def closest_member(population: Population, weight: np.ndarray | None = None) -> Any:
+    """The member whose weight is closest to ``weight`` (a trade-off between the teachers).
+
+    :param population: the population
+    :param weight: (m,) desired trade-off; default: the middle of the simplex
+    :raises ValueError: for a weight of another length than the reward's
+    """
+    m = population.m
+    target = np.full(m, 1.0 / m) if weight is None else np.asarray(weight, dtype=np.float32)
+    if target.shape != (m,):
+        raise ValueError(f"weight has shape {target.shape}, expected ({m},): one entry per teacher")
+    return population.members[int(np.argmin(np.linalg.norm(population.weights - target, axis=1)))]
+
+
+__all__ = [
+    "Population", "PopulationFactory", "build_morld", "closest_member", "front_table", "member_kwargs", "morld_population",
+    "single_policy_population",
+]  # fmt: skip

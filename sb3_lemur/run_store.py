@@ -28,7 +28,7 @@ from sb3_lemur.atomic_io import CorruptCheckpointError, commit_directory, verify
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.config import ConfigError, parse_config
 from sb3_lemur.csv_logging import drop_rows_after
-from sb3_lemur.exploration import KNNStateEntropyReward
+from sb3_lemur.exploration import KNNStateEntropyReward, entropy_kwargs
 from sb3_lemur.metrics.alignment import reward_alignment
 from sb3_lemur.morld.evaluation import learned_rewards
 
@@ -324,7 +324,7 @@ def restore_checkpoint(
         run.population.load_members(checkpoint / "population")
     elif (checkpoint / "explorer.zip").exists():
         explorer = type(run.explorer).load(checkpoint / "explorer.zip", env=run.env, device=config.device)
-        buffer.set_reward_function(KNNStateEntropyReward(buffer, seed=run.seed, **run._entropy_kwargs()))
+        buffer.set_reward_function(KNNStateEntropyReward(buffer, seed=run.seed, **entropy_kwargs(config)))
         buffer.weight = [1.0]
         explorer.replay_buffer = buffer
         run.explorer = explorer

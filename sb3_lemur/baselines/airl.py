@@ -105,6 +105,7 @@ def collect_demonstrations(
             vector = np.asarray(reward, dtype=np.float64).reshape(-1)
             total = vector if total is None else total + vector
             obs, done = next_obs, terminated or truncated
+        assert total is not None  # an episode has at least one step
         returns.append(total)
     demos = Demonstrations(np.stack(observations), np.stack(actions), np.stack(next_observations), n_episodes)
     return demos, np.stack(returns)

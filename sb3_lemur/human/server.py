@@ -103,7 +103,7 @@ def create_app(teachers: list[HumanTeacher], renderer: ClipRenderer | None = Non
             "clip_error": None if renderer is None else renderer.error(teacher, query.query_id),
             "weight_asked": None if query.weight is None else [float(w) for w in query.weight],
             "prediction": query.prediction,
-            "padded": [bool(query.mask(side) is not None and query.mask(side).any()) for side in "01"],
+            "padded": [bool(mask is not None and mask.any()) for mask in (query.mask("0"), query.mask("1"))],
         }
 
     @app.get("/")

@@ -164,18 +164,18 @@ class HumanTeacher:
                 self._queries[query.query_id] = query
             history: list[int] = []
             for event in self.log.events():
-                query = self._queries.get(int(event["query_id"]))
-                if query is None:
+                logged = self._queries.get(int(event["query_id"]))
+                if logged is None:
                     continue
                 if event["event"] == "skip":
-                    query.state = "skipped"
-                    history.append(query.query_id)
-                elif event["event"] == "label" and query.query_id in labelled:
-                    history.append(query.query_id)
+                    logged.state = "skipped"
+                    history.append(logged.query_id)
+                elif event["event"] == "label" and logged.query_id in labelled:
+                    history.append(logged.query_id)
                 elif event["event"] == "undo":
-                    query.state = "queued"
-                    if query.query_id in history:
-                        history.remove(query.query_id)
+                    logged.state = "queued"
+                    if logged.query_id in history:
+                        history.remove(logged.query_id)
             for query_id in labelled:
                 if query_id in self._queries:
                     self._queries[query_id].state = "labelled"
@@ -213,9 +213,9 @@ class HumanTeacher:
                     side: {f: np.asarray(getattr(batch, f)[i], np.float32) for f in SEGMENT_FIELDS}
                     for side, batch in (("0", first), ("1", second))
                 }
-                for side in "01":
-                    if masks[side] is not None:
-                        segments[side]["padding_mask"] = masks[side][i]
+                for side, mask in masks.items():
+                    if mask is not None:
+                        segments[side]["padding_mask"] = mask[i]
                 query = Query(self._next_id, segments, int(step), None if weights is None else np.array(weights[i]))
                 self._next_id += 1
                 arrays = {f + side: v for side, fields in segments.items() for f, v in fields.items()}

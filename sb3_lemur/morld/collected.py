@@ -19,6 +19,13 @@ class UnionEpisodeStore:
     :param parts: ``(store, positions)``: a buffer and the buffer positions of its transitions to include, oldest first
     """
 
+    observations: np.ndarray
+    next_observations: np.ndarray
+    actions: np.ndarray
+    native_rewards: np.ndarray
+    dones: np.ndarray
+    timeouts: np.ndarray
+
     def __init__(self, parts: Sequence[tuple[EpisodeStore, np.ndarray]]):
         if not parts:
             raise ValueError("UnionEpisodeStore needs at least one (store, positions) part")

@@ -149,11 +149,11 @@ def evaluate_member(
     if teacher_weights is not None:
         utilities = [episode.native_rewards @ np.asarray(teacher_weights, dtype=np.float32).T for episode in episodes]
         teacher_return = np.mean([u.sum(0) for u in utilities], axis=0)
-        teacher_discounted = np.mean([discounted_return(u, gamma) for u in utilities], axis=0)
+        teacher_discounted = np.mean([np.asarray(discounted_return(u, gamma)) for u in utilities], axis=0)
     successes = [e.success for e in episodes if e.success is not None]
     return MemberEvaluation(
         learned_return=np.mean([r.sum(0) for r in learned], axis=0),
-        learned_discounted=np.mean([discounted_return(r, gamma) for r in learned], axis=0),
+        learned_discounted=np.mean([np.asarray(discounted_return(r, gamma)) for r in learned], axis=0),
         teacher_return=teacher_return,
         teacher_discounted=teacher_discounted,
         native_return=np.mean([e.native_rewards.sum(0) for e in episodes], axis=0),

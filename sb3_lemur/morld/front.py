@@ -8,7 +8,8 @@ from __future__ import annotations
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +40,27 @@ class PopulationProgress(BaseCallback):
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)
         return True
+
+
+@contextmanager
+def morl_progress(show: bool, done: int, target: int) -> Iterator[list[BaseCallback]]:
+    """A progress bar over a run's MORL stage, as the callbacks to add to every turn's (none when not shown or when
+    nothing is left to do); closed on exit.
+
+    :param show: whether to show it
+    :param done: MORL-stage env steps done
+    :param target: MORL-stage env steps in total
+    """
+    if not show or done >= target:
+        yield []
+        return
+    from tqdm.rich import tqdm
+
+    bar = tqdm(total=target, initial=done, desc="LEMUR MORL/D")
+    try:
+        yield [PopulationProgress(bar)]
+    finally:
+        bar.close()
 
 
 class FrontReporter:
@@ -375,4 +397,4 @@ class PopulationBase:
         return collected >= steps
 
 
-__all__ = ["FrontReporter", "PopulationBase", "PopulationProgress"]
+__all__ = ["FrontReporter", "PopulationBase", "PopulationProgress", "morl_progress"]

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3.common.policies import ContinuousCritic
+from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac.policies import SACPolicy
@@ -53,7 +54,7 @@ class VectorContinuousCritic(ContinuousCritic):
     def __init__(self, *args: Any, reward_dim: int = 1, **kwargs: Any):
         super().__init__(*args, **kwargs)
         net_arch, activation_fn = kwargs["net_arch"], kwargs.get("activation_fn", nn.ReLU)
-        in_dim = kwargs["features_dim"] + int(np.prod(self.action_space.shape))
+        in_dim = kwargs["features_dim"] + get_action_dim(self.action_space)
         self.reward_dim = reward_dim
         self.q_networks = []
         for idx in range(self.n_critics):

@@ -11,6 +11,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_lemur.morld.sac_discrete import SACDiscrete
@@ -137,9 +138,9 @@ def make_member(
         if issubclass(member_class, SACDiscrete):
             sac_kwargs["target_entropy_scale"] = target_entropy_scale
         elif target_entropy_convention == "scaled":
-            sac_kwargs["target_entropy"] = -float(target_entropy_scale) * float(np.prod(space.shape))
+            sac_kwargs["target_entropy"] = -float(target_entropy_scale) * float(get_action_dim(space))
         else:
-            sac_kwargs["target_entropy"] = -float(np.prod(space.shape))
+            sac_kwargs["target_entropy"] = -float(get_action_dim(space))
     return member_class(policy, env, **sac_kwargs)
 
 

@@ -419,7 +419,6 @@ class PreferenceDataset:
         dataset._file_length = valid_length
         return dataset
 
-    @classmethod
     @staticmethod
     def exists(directory: str | os.PathLike) -> bool:
         """Whether ``directory`` holds a dataset (its ``meta.json``).

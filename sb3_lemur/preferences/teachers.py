@@ -5,7 +5,7 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Iterable, Iterator, Sequence
-from typing import Protocol, runtime_checkable
+from typing import Protocol, TypeGuard, runtime_checkable
 
 import numpy as np
 
@@ -58,7 +58,14 @@ class Teacher(Protocol):
         ...
 
 
-def answers_at_weight(teacher: Teacher) -> bool:
+class WeightedTeacher(Teacher, Protocol):
+    """A :class:`Teacher` whose ``label`` answers at a given weight (B-Pref's scripted teachers)."""
+
+    def label(self, first: SegmentBatch, second: SegmentBatch, step: int, weight: np.ndarray | None = None) -> np.ndarray:
+        """Answer B queries, at the (B, d) weights ``weight`` (None: at the anchor)."""
+
+
+def answers_at_weight(teacher: Teacher) -> TypeGuard[WeightedTeacher]:
     """Whether a teacher answers queries at a given weight: its ``label`` takes a ``weight`` keyword (or ``**kwargs``)
     and it does not set ``answers_at_weight = False``.
 
