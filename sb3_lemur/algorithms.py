@@ -2,8 +2,9 @@
 by its algorithm.
 
 This module sits above the core: it imports the baselines, the core (:mod:`sb3_lemur.lemur` and its parts) never
-imports it. Each runner is :class:`~sb3_lemur.lemur.LEMUR` or a subclass whose outer loop differs (MORAL's
-pre-MORL stage and active queries, FPbRL's GGF weights); all share the run directory, checkpoints, resume and
+imports it. Each runner is :class:`~sb3_lemur.lemur.LEMUR` or a thin subclass that names a baseline's recipes and
+overrides nothing (what differs, e.g. MORAL's pre-MORL stage and active queries or FPbRL's GGF weights, is in the
+recipe's :class:`~sb3_lemur.recipes.RunPart` parts); all share the run directory, checkpoints, resume and
 ``results.json``.
 """
 

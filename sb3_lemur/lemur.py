@@ -6,7 +6,9 @@
 - the feedback schedule (:class:`~sb3_lemur.preferences.schedule.FeedbackSchedule`): K, teachers joining, their
   weights changing (M and the budget are the reward source's);
 - the population (:mod:`sb3_lemur.populations`): MORL/D or a single policy, reporting through one front reporter;
-- the run store (:mod:`sb3_lemur.run_store`): checkpoints, resume, ``results.json`` figures and alignment.
+- the run store (:mod:`sb3_lemur.run_store`): checkpoints, resume, ``results.json`` figures and alignment;
+- the recipe's run parts (:class:`~sb3_lemur.recipes.RunPart`): a baseline's own outer loop (MORAL's experts, AIRL and
+  active queries; FPbRL's GGF weights), called at fixed points of :meth:`LEMUR.learn`.
 
 Which parts a run uses is its recipe (:mod:`sb3_lemur.recipes`); the baselines' recipes and restoring a run of any
 algorithm are in :mod:`sb3_lemur.algorithms`, above this module.
@@ -88,7 +90,7 @@ class LEMUR:
     :param recipe: the parts to assemble instead of ``algo``'s (a baseline's recipe, see :mod:`sb3_lemur.algorithms`)
     """
 
-    #: the recipes this class runs, by ``--algo`` name (a subclass with its own outer loop brings its own)
+    #: the recipes this class runs, by ``--algo`` name (a baseline's thin subclass brings its own)
     RECIPES: dict[str, Recipe] = CORE_RECIPES
 
     def __init__(
