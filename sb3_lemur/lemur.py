@@ -6,7 +6,9 @@
 - the feedback schedule (:class:`~sb3_lemur.preferences.schedule.FeedbackSchedule`): K, teachers joining, their
   weights changing (M and the budget are the reward source's);
 - the population (:mod:`sb3_lemur.populations`): MORL/D or a single policy, reporting through one front reporter;
-- the run store (:mod:`sb3_lemur.run_store`): checkpoints, resume, ``results.json`` figures and alignment.
+- the run store (:mod:`sb3_lemur.run_store`): checkpoints, resume, ``results.json`` figures and alignment;
+- the recipe's run parts (:class:`~sb3_lemur.recipes.RunPart`): a baseline's own outer loop (MORAL's experts, AIRL and
+  active queries; FPbRL's GGF weights), called at fixed points of :meth:`LEMUR.learn`.
 
 Which parts a run uses is its recipe (:mod:`sb3_lemur.recipes`); the baselines' recipes and restoring a run of any
 algorithm are in :mod:`sb3_lemur.algorithms`, above this module.
@@ -16,27 +18,26 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.utils import set_random_seed
 
 from sb3_lemur.config import ConfigError, LemurConfig
+from sb3_lemur.delegation import Delegated
 from sb3_lemur.env_util import make_mo_env, make_vec_env, reward_space_of
-from sb3_lemur.exploration import make_explorer, pretrain
+from sb3_lemur.exploration import explorer_of_config, pretrain
 from sb3_lemur.human.labelling import serve_labelling
 from sb3_lemur.human.teacher import HumanTeacher
 from sb3_lemur.morld.batched import check_batched_engine
-from sb3_lemur.morld.population import PopulationProgress
-from sb3_lemur.populations import Population, member_kwargs
+from sb3_lemur.morld.front import morl_progress
+from sb3_lemur.populations import Population, closest_member, front_table
 from sb3_lemur.preferences.schedule import FeedbackSchedule
 from sb3_lemur.preferences.segments import valid_segment_starts
 from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
-from sb3_lemur.recipes import CORE_RECIPES, Recipe
+from sb3_lemur.recipes import CORE_RECIPES, Recipe, RunPart
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_source import GroundTruthRewardSource, RewardSource, fit_summary, log_feedback
 from sb3_lemur.run_store import (
@@ -47,13 +48,13 @@ from sb3_lemur.run_store import (
     RunStore,
     drop_lost_progress,
     evaluation_protocol,
-    front_alignment,
     restore_checkpoint,
     run_results,
     write_checkpoint,
 )
 from sb3_lemur.teacher_setup import build_teacher, check_episode_length, check_teachers, run_teachers
 
+P = TypeVar("P", bound=RunPart)
 # The names of LEMUR's own recipes (its pipeline and the baselines that differ only in how signals are aggregated).
 VARIANTS = tuple(CORE_RECIPES)
 __all__ = [
@@ -82,13 +83,14 @@ class LEMUR:
         order of ``config.teachers``; their ``start_step`` still comes from the config
     :param log_formats: SB3 logger formats
     :param verbose: 0 or 1
-    :param algo: a recipe of LEMUR's pipeline (:data:`~sb3_lemur.recipes.CORE_RECIPES`): ``"lemur"``; ``"oracle"``;
+    :param algo: a recipe of this class (default: its first), for LEMUR one of its pipeline's
+        (:data:`~sb3_lemur.recipes.CORE_RECIPES`): ``"lemur"``; ``"oracle"``;
         ``"utilitarian"`` (the m learned rewards, one SAC on their arithmetic mean: a population of 1 at the simplex
         centre, no PSA or transfer); ``"naive"`` (one reward model on the union of all teachers' labels, one SAC)
     :param recipe: the parts to assemble instead of ``algo``'s (a baseline's recipe, see :mod:`sb3_lemur.algorithms`)
     """
 
-    #: the recipes this class runs, by ``--algo`` name (a subclass with its own outer loop brings its own)
+    #: the recipes this class runs, by ``--algo`` name (a baseline's thin subclass brings its own)
     RECIPES: dict[str, Recipe] = CORE_RECIPES
 
     def __init__(
@@ -101,17 +103,23 @@ class LEMUR:
         teachers: list[Teacher] | None = None,
         log_formats: list[str] | None = None,
         verbose: int = 1,
-        algo: str = "lemur",
+        algo: str | None = None,
         recipe: Recipe | None = None,
     ):
-        algo = "oracle" if oracle else algo
+        recipes = type(self).RECIPES
+        if oracle and "oracle" not in recipes:
+            name = type(self).__name__
+            raise ConfigError(f"{name} has no oracle variant: run --algo oracle for the ground-truth upper bound")
+        algo = "oracle" if oracle else algo or next(iter(recipes))  # by default the class's first recipe
         if recipe is None:
-            recipes = type(self).RECIPES
             if algo not in recipes:
                 raise ConfigError(f"unknown algo {algo!r} for {type(self).__name__}: use one of {', '.join(recipes)}")
             recipe = recipes[algo]
         self.recipe = recipe
         self.algo = recipe.name
+        late = [t.name for t in config.teachers if t.start_step != 0]
+        if recipe.fixed_teachers is not None and late:
+            raise ConfigError(f"{recipe.fixed_teachers}: teachers {late} must have start_step 0")
         self.env_id = env_id
         self.config = config
         self.run_dir = Path(run_dir)
@@ -129,7 +137,7 @@ class LEMUR:
         self.schedule = FeedbackSchedule(
             run_teachers(config, seed, native_dim, teachers),
             {t.name: t.start_step for t in config.teachers},
-            self._feedback_interval(),
+            recipe.feedback_interval(config),
         )
         self.labelling: Any = None  # the labelling server, once started
         self.explorer_timesteps = 0
@@ -137,20 +145,7 @@ class LEMUR:
         self.wall_time_s = 0.0
         self.last_alignment: dict[str, Any] | None = None
         self.explorer: Any
-        self.explorer, self.buffer = make_explorer(
-            self.env,
-            buffer_size=config.buffer_size,
-            seed=seed,
-            entropy_kwargs=self._entropy_kwargs(),
-            batch_size=config.explorer.batch_size,
-            learning_rate=config.explorer.learning_rate,
-            learning_starts=config.explorer.learning_starts,
-            policy_kwargs=dict(net_arch=config.explorer.net_arch),
-            # Pre-training always relabels its k-NN reward; ``population.relabel`` applies to the MORL stage only.
-            replay_buffer_kwargs=dict(relabel=True, scalarization=config.population.scalarization),
-            device=config.device,
-            verbose=0,
-        )  # fmt: skip
+        self.explorer, self.buffer = explorer_of_config(self.env, config, seed)
         self.source: RewardSource = self._make_reward_source(TeacherPanel([self.teacher(n) for n in self.active]))
         self.population: Any = None  # a Population once pre-training is over
         if config.population.engine == "batched":
@@ -158,6 +153,7 @@ class LEMUR:
                 check_batched_engine(self.env.action_space, self._member_kwargs())
             except ValueError as error:
                 raise ConfigError(f"{env_id}: {error}") from None
+        self.parts = [make_part(self) for make_part in recipe.parts]  # the recipe's own outer-loop parts
 
     # ------------------------------------------------------------------ Algorithm 1
     def learn(
@@ -183,13 +179,17 @@ class LEMUR:
             if self.learner is not None and self.last_feedback_step is None and self._segments_available():
                 self._feedback(list(self.active), self.num_timesteps)  # the first session
                 self.save()
-            with self._turn_callbacks(target, callback, progress_bar) as callbacks:
+            callbacks = [c for part in self.parts for c in part.turn_callbacks(self)] + (
+                [] if callback is None else [callback]
+            )
+            with morl_progress(progress_bar, self.num_timesteps, target) as bar:
                 while self.num_timesteps < target:
                     self._due_events()  # teachers joining or changing; feedback when the schedule says so
                     steps = min(self.population.exchange_every, target - self.num_timesteps)
-                    if not self.population.train_turn(steps, CallbackList(list(callbacks))):  # one MORL/D turn
+                    if not self.population.train_turn(steps, CallbackList(callbacks + bar)):  # one MORL/D turn
                         break
-                    self._after_turn()
+                    for part in self.parts:
+                        part.after_turn(self)
                     if self._checkpoint_due():
                         self.save()
             self.save()
@@ -214,7 +214,8 @@ class LEMUR:
 
     def start_morl(self) -> None:
         """End pre-training: run the recipe's pre-MORL work, then build the population on the explorer's buffer."""
-        self._pre_morl_stage()
+        for part in self.parts:
+            part.pre_morl(self)
         self.explorer = None  # its buffer lives on in the population
         if self.buffer.relabel != self.config.population.relabel:
             # relabel: false (the ablation) freezes the MORL stage's learned rewards at insertion; the pre-training
@@ -241,6 +242,8 @@ class LEMUR:
             # Without pre-training the first session waits until the buffer holds one segment per query.
             if self.last_feedback_step is not None or self._segments_available():
                 self._feedback(list(self.active), step)
+        for part in self.parts:
+            part.between_turns(self)
 
     def _feedback(self, names: list[str], step: int) -> None:
         """One feedback session at ``step`` (the reward source asks and refits), then what depends on the rewards.
@@ -263,22 +266,6 @@ class LEMUR:
         freq = self.config.checkpoint_freq
         return freq > 0 and self.num_timesteps - self.last_checkpoint_step >= freq
 
-    @contextmanager
-    def _turn_callbacks(self, target: int, callback: BaseCallback | None, progress_bar: bool) -> Iterator[list[BaseCallback]]:
-        """The callbacks of every MORL turn: the caller's, and a progress bar over the MORL stage when asked for."""
-        callbacks = [] if callback is None else [callback]
-        bar = None
-        if progress_bar and self.num_timesteps < target:
-            from tqdm.rich import tqdm
-
-            bar = tqdm(total=target, initial=self.num_timesteps, desc="LEMUR MORL/D")
-            callbacks.append(PopulationProgress(bar))
-        try:
-            yield callbacks
-        finally:
-            if bar is not None:
-                bar.close()
-
     # ------------------------------------------------------------------ the recipe's parts and their extension points
     def _make_reward_source(self, panel: TeacherPanel) -> RewardSource:
         """The recipe's reward source.
@@ -297,47 +284,22 @@ class LEMUR:
         return population
 
     def _member_kwargs(self) -> dict[str, Any]:
-        """SB3 keyword arguments of every SAC member, from the config's ``member`` section."""
-        return member_kwargs(self.config, self.env.action_space)
-
-    def _feedback_interval(self) -> int:
-        """K: MORL steps between feedback sessions."""
-        return self.config.feedback_interval
+        """SB3 keyword arguments of every SAC member, as the recipe makes them from the config."""
+        return self.recipe.member_kwargs(self.config, self.env.action_space)
 
     def _budget_left(self) -> bool:
         return self.source.budget_left(self.num_timesteps)
 
-    def _pre_morl_stage(self) -> None:
-        """Work between pre-training and the MORL stage (MORAL's experts and AIRL); resumable: called again after a
-        restart until the population exists."""
+    def part(self, kind: type[P]) -> P:
+        """The recipe's part of type ``kind``.
 
-    def _after_turn(self) -> None:
-        """Called after every MORL turn (e.g. FPbRL refreshes its GGF weights)."""
-
-    def _extra_state(self) -> dict[str, Any]:
-        """JSON-able counters of an algorithm with its own outer loop, saved in the checkpoint's state file."""
-        return {}
-
-    def _save_extra(self, directory: Path) -> None:
-        """Write an algorithm's own files into the checkpoint folder being built.
-
-        :param directory: the new checkpoint folder
+        :param kind: a :class:`~sb3_lemur.recipes.RunPart` subclass
+        :raises LookupError: when the recipe has none
         """
-
-    def _restore_extra(self, state: dict[str, Any], checkpoint: Path) -> None:
-        """Restore what :meth:`_extra_state` and :meth:`_save_extra` wrote (before the population is rebuilt).
-
-        :param state: the saved state file's ``extra`` entry
-        :param checkpoint: the checkpoint folder
-        """
-
-    def _extra_results(self) -> dict[str, Any]:
-        """An algorithm's additional ``results.json`` entries."""
-        return {}
-
-    def _entropy_kwargs(self) -> dict[str, Any]:
-        explorer = self.config.explorer
-        return dict(k=explorer.k, log_distance=explorer.log_distance, max_reference=explorer.max_reference)
+        for part in self.parts:
+            if isinstance(part, kind):
+                return part
+        raise LookupError(f"--algo {self.algo} has no {kind.__name__}")
 
     # ------------------------------------------------------------------ the parts' state, as attributes
     @property
@@ -345,58 +307,17 @@ class LEMUR:
         """Whether the run trains on the teachers' ground-truth utilities (the Oracle's reward source)."""
         return isinstance(self.source, GroundTruthRewardSource)
 
-    @property
-    def learner(self) -> PreferenceRewardLearner | None:
-        """The preference learner of the reward source (None for the Oracle)."""
-        return self.source.learner
-
-    @property
-    def reward(self) -> Any:
-        """The vector reward the population optimises."""
-        return self.source.reward
-
-    @reward.setter
-    def reward(self, value: Any) -> None:
-        # Only a source whose reward comes later (MORAL's frozen AIRL rewards) has a settable one.
-        self.source.reward = value  # type: ignore[misc]
-
-    @property
-    def last_fit(self) -> dict[str, dict[str, Any]]:
-        """Summaries of the latest reward-model fits, per model."""
-        return self.source.last_fit
-
-    @property
-    def active(self) -> list[str]:
-        """The active teachers, in reward-component order."""
-        return self.schedule.active
-
-    @property
-    def all_teachers(self) -> list[Teacher]:
-        """Every configured teacher (active or not)."""
-        return self.schedule.teachers
-
-    @property
-    def start_steps(self) -> dict[str, int]:
-        """Teacher name -> the MORL step at which it joins."""
-        return self.schedule.start_steps
-
-    @property
-    def last_feedback_step(self) -> int | None:
-        """The MORL step of the last feedback session (None before the first)."""
-        return self.schedule.last_feedback_step
-
-    @last_feedback_step.setter
-    def last_feedback_step(self, value: int | None) -> None:
-        self.schedule.last_feedback_step = value
-
-    @property
-    def sessions(self) -> int:
-        """Feedback sessions so far."""
-        return self.schedule.sessions
-
-    @sessions.setter
-    def sessions(self, value: int) -> None:
-        self.schedule.sessions = value
+    # Read through the run, kept by the part that owns them (the reward source, the feedback schedule).
+    learner = Delegated[PreferenceRewardLearner | None]("source", "The reward source's preference learner (None: none).")
+    reward = Delegated[Any]("source", "The vector reward the population optimises.", writable=True)  # MORAL's: later
+    last_fit = Delegated[dict[str, dict[str, Any]]]("source", "Summaries of the latest reward-model fits, per model.")
+    active = Delegated[list[str]]("schedule", "The active teachers, in reward-component order.")
+    all_teachers = Delegated[list[Teacher]]("schedule", "Every configured teacher (active or not).", "teachers")
+    start_steps = Delegated[dict[str, int]]("schedule", "Teacher name -> the MORL step at which it joins.")
+    last_feedback_step = Delegated[int | None](
+        "schedule", "The MORL step of the last feedback session (None before the first).", writable=True
+    )
+    sessions = Delegated[int]("schedule", "Feedback sessions so far.", writable=True)
 
     @property
     def num_timesteps(self) -> int:
@@ -447,6 +368,8 @@ class LEMUR:
 
         :param teacher: a new teacher, or the name of a configured one whose ``start_step`` is later
         """
+        if self.recipe.fixed_teachers is not None:
+            raise ConfigError(f"{self.recipe.fixed_teachers}: a teacher cannot join mid-run")
         if isinstance(teacher, str):
             teacher = self.teacher(teacher)
         elif teacher.name not in [t.name for t in self.all_teachers]:
@@ -464,6 +387,8 @@ class LEMUR:
             self.population.ref_point = self.active_ref_point()
             self.population.teacher_weights = self.ground_truth_weights(step)
             self.population.set_reward_function(self.reward)
+        for part in self.parts:
+            part.teacher_joined(self, teacher.name)
 
     # ------------------------------------------------------------------ human teachers
     def human_teachers(self) -> list[HumanTeacher]:
@@ -497,40 +422,24 @@ class LEMUR:
         if self.last_alignment is not None:
             for key in ALIGNMENT_KEYS:
                 logger.record(f"alignment/{key}", self.last_alignment[key])
+        for part in self.parts:
+            part.log(self, logger)
 
     def alignment(self) -> dict[str, Any] | None:
-        """Reward-alignment metrics of the learned models on the last evaluation episodes (None for the Oracle)."""
-        if self.oracle:
-            return None
-        anchors = [np.asarray(self.teacher(n).anchor, dtype=np.float32) for n in self.active]
-        return front_alignment(
-            self.reward, self.population, self.active, self.ground_truth_weights(self.num_timesteps),
-            lambda learned, j: self.source.learned_utility(learned, j, anchors[j]), self.config.member.gamma,
-        )  # fmt: skip
+        """Reward-alignment metrics of the learned models on the last evaluation episodes, as the recipe scores them
+        (None for the Oracle)."""
+        return self.recipe.alignment(self)
 
     def results(self) -> dict[str, Any]:
         """The run's figures, as ``results.json`` holds them (see the README for the schema; undefined figures are
         None, never NaN, so the file is strict JSON)."""
-        return run_results(self, self.alignment(), self._extra_results())
+        extra = {key: value for part in self.parts for key, value in part.results(self).items()}
+        return run_results(self, self.alignment(), extra)
 
     # ------------------------------------------------------------------ use
     def pareto_front(self) -> list[dict[str, Any]]:
         """The members at the last evaluation: weight, learned and ground-truth returns, whether non-dominated."""
-        if self.population is None or not self.population.evaluations:
-            return []
-        report = self.population.report()
-        out = []
-        for i, evaluation in enumerate(self.population.evaluations):
-            out.append(
-                {
-                    "member": i,
-                    "weight": self.population.weights[i].tolist(),
-                    "learned_return": evaluation.learned_return.tolist(),
-                    "teacher_return": None if evaluation.teacher_return is None else evaluation.teacher_return.tolist(),
-                    "non_dominated": report.get("non_dominated", [None] * (i + 1))[i],
-                }
-            )
-        return out
+        return [] if self.population is None else front_table(self.population)
 
     def predict(
         self, observation: np.ndarray, weight: np.ndarray | None = None, deterministic: bool = True
@@ -543,12 +452,7 @@ class LEMUR:
         """
         if self.population is None:
             raise RuntimeError("LEMUR has no population yet: call learn() first")
-        m = self.population.m
-        target = np.full(m, 1.0 / m) if weight is None else np.asarray(weight, dtype=np.float32)
-        if target.shape != (m,):
-            raise ValueError(f"weight has shape {target.shape}, expected ({m},): one entry per teacher")
-        index = int(np.argmin(np.linalg.norm(self.population.weights - target, axis=1)))
-        return self.population.members[index].predict(observation, deterministic=deterministic)
+        return closest_member(self.population, weight).predict(observation, deterministic=deterministic)
 
     # ------------------------------------------------------------------ checkpoints
     def save(self, path: str | os.PathLike | None = None) -> None:

@@ -28,7 +28,7 @@ from sb3_lemur.atomic_io import CorruptCheckpointError, commit_directory, verify
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.config import ConfigError, parse_config, saved_run_config
 from sb3_lemur.csv_logging import drop_rows_after
-from sb3_lemur.exploration import KNNStateEntropyReward
+from sb3_lemur.exploration import KNNStateEntropyReward, entropy_kwargs
 from sb3_lemur.metrics.alignment import reward_alignment
 from sb3_lemur.morld.evaluation import learned_rewards
 
@@ -260,7 +260,8 @@ def write_checkpoint(run: Any, folder: Path) -> dict[str, Any]:
         run.explorer.save(folder / "explorer.zip")
     elif run.population is not None:
         run.population.save(folder / "population")
-    run._save_extra(folder)
+    for part in run.parts:
+        part.save(folder)
     run.source.save(folder)
     save_to_pkl(folder / BUFFER_FILE, run.buffer)
     teachers = {t.name: t.rng.bit_generator.state for t in run.all_teachers if hasattr(t, "rng")}
@@ -271,7 +272,7 @@ def write_checkpoint(run: Any, folder: Path) -> dict[str, Any]:
         "explorer_timesteps": run.explorer_timesteps, "num_timesteps": run.num_timesteps, "active": run.active,
         "last_feedback_step": run.last_feedback_step, "sessions": run.sessions, "wall_time_s": run.wall_time_s,
         "has_population": run.population is not None,
-        "extra": {**run.source.state(), **run._extra_state()},
+        "extra": {**run.source.state(), **{key: value for part in run.parts for key, value in part.state().items()}},
     }  # fmt: skip
 
 
@@ -314,7 +315,8 @@ def restore_checkpoint(
     run.sessions = state["sessions"]
     run.wall_time_s = state["wall_time_s"]
     run.source.load_state(state.get("extra", {}))
-    run._restore_extra(state.get("extra", {}), checkpoint)
+    for part in run.parts:
+        part.restore(run, state.get("extra", {}), checkpoint)
     run.source.load(checkpoint)
     if state["has_population"]:
         run.explorer = None
@@ -322,7 +324,7 @@ def restore_checkpoint(
         run.population.load_members(checkpoint / "population")
     elif (checkpoint / "explorer.zip").exists():
         explorer = type(run.explorer).load(checkpoint / "explorer.zip", env=run.env, device=config.device)
-        buffer.set_reward_function(KNNStateEntropyReward(buffer, seed=run.seed, **run._entropy_kwargs()))
+        buffer.set_reward_function(KNNStateEntropyReward(buffer, seed=run.seed, **entropy_kwargs(config)))
         buffer.weight = [1.0]
         explorer.replay_buffer = buffer
         run.explorer = explorer
