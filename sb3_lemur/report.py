@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from sb3_lemur import plot
-from sb3_lemur.baselines.ggf import fairness_metrics, ggf, ggf_weights
+from sb3_lemur.metrics.fairness import fairness_metrics, ggf, ggf_weights
 
 RESULTS_FILE = "results.json"
 ALIGNMENT_KEYS = ("spearman", "pearson", "voc_traj", "kendall_tau", "tac")
