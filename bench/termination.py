@@ -48,6 +48,19 @@ VARIANTS = {
     # the defaults: padded segments (at most 35 % of the queried ones), a learned constant absorbing reward, shifted
     "absorbing": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "constant", "max_padded_share": 0.35},
     "today": {"pad_terminations": False, "absorbing": False},
+    "fast_absorbing": {
+        "pad_terminations": True,
+        "absorbing": True,
+        "absorbing_reward": "constant",
+        "max_padded_share": 0.35,
+        "lr_scale": 100.0,
+    },
+    "fast_absorbing_uncapped": {
+        "pad_terminations": True,
+        "absorbing": True,
+        "absorbing_reward": "constant",
+        "lr_scale": 100.0,
+    },
     # the defaults before: uniform padded segments and the absorbing reward as a learned input embedding
     "embedding": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "embedding"},
     "constant": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "constant"},
@@ -138,7 +151,10 @@ def run_variant(
     anchors = TEACHERS[args.env]
     teachers = TeacherPanel(ScriptedTeacher(name, w, seed=args.seed + i) for i, (name, w) in enumerate(anchors.items()))
     config = RewardModelConfig(
-        learning_rate=args.lr, absorbing=variant["absorbing"], absorbing_reward=variant.get("absorbing_reward", "constant")
+        learning_rate=args.lr,
+        absorbing=variant["absorbing"],
+        absorbing_reward=variant.get("absorbing_reward", "constant"),
+        absorbing_learning_rate_scale=variant.get("lr_scale", 1.0),
     )
     if "cap" in variant:
         sampler: UniformQuerySampler = CappedPaddedSampler(variant["cap"])

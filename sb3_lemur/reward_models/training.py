@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -144,7 +145,15 @@ class PreferenceTrainer:
         self.model = model
         self.rng = rng
         config = model.config
-        self.optimizer = th.optim.Adam(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+        # The absorbing reward gets a parameter group of its own only when it learns at its own rate (so optimiser
+        # states saved with one group still load).
+        scale = config.absorbing_learning_rate_scale
+        absorbing = [p for name, p in model.named_parameters() if name.startswith("absorbing_") and scale != 1.0]
+        others = [p for name, p in model.named_parameters() if not any(p is q for q in absorbing)]
+        groups: list[dict[str, Any]] = [{"params": others}]
+        if absorbing:
+            groups.append({"params": absorbing, "lr": config.learning_rate * config.absorbing_learning_rate_scale})
+        self.optimizer = th.optim.Adam(groups, lr=config.learning_rate, weight_decay=config.weight_decay)
 
     def _pair_scores(
         self,
