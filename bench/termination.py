@@ -55,6 +55,20 @@ VARIANTS = {
         "max_padded_share": 0.35,
         "lr_scale": 100.0,
     },
+    "fast1000_absorbing": {
+        "pad_terminations": True,
+        "absorbing": True,
+        "absorbing_reward": "constant",
+        "max_padded_share": 0.35,
+        "lr_scale": 1000.0,
+    },
+    "fast_absorbing_capped25": {
+        "pad_terminations": True,
+        "absorbing": True,
+        "absorbing_reward": "constant",
+        "max_padded_share": 0.25,
+        "lr_scale": 100.0,
+    },
     "fast_absorbing_uncapped": {
         "pad_terminations": True,
         "absorbing": True,

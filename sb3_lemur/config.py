@@ -314,8 +314,9 @@ def _build(cls: type, values: Any, where: str) -> Any:
 
 def saved_run_config(values: dict[str, Any]) -> dict[str, Any]:
     """A run's saved config (``config.yml``, a checkpoint's state: complete dicts) with the values it ran with for keys
-    added since it was written, so that it resumes as it ran: ``reward_model.absorbing_reward: embedding`` and
-    ``max_padded_share: null`` (the behaviour before they existed).
+    added since it was written, so that it resumes as it ran: ``reward_model.absorbing_reward: embedding``,
+    ``reward_model.absorbing_learning_rate_scale: 1`` and ``max_padded_share: null`` (the behaviour before they
+    existed).
 
     :param values: the saved nested dict
     """
@@ -326,6 +327,7 @@ def saved_run_config(values: dict[str, Any]) -> dict[str, Any]:
     reward_model = values.get("reward_model")
     if isinstance(reward_model, dict):
         reward_model.setdefault("absorbing_reward", "embedding")
+        reward_model.setdefault("absorbing_learning_rate_scale", 1.0)
     return values
 
 

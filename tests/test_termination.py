@@ -194,6 +194,22 @@ def test_constant_absorbing_reward_is_its_own_parameter_and_survives_save_and_lo
         RewardModelConfig(absorbing_reward="flag")
 
 
+def test_the_absorbing_reward_learns_at_its_own_rate_in_its_own_adam_group():
+    from sb3_lemur.reward_models.training import PreferenceTrainer
+
+    config = RewardModelConfig(hidden_sizes=[8], learning_rate=1e-3, absorbing_learning_rate_scale=50.0)
+    model = TeacherRewardModel(2, 2, [0.5, 0.5], config)
+    groups = PreferenceTrainer(model, np.random.default_rng(0)).optimizer.param_groups
+    assert [g["lr"] for g in groups] == [1e-3, 5e-2]
+    assert len(groups[1]["params"]) == 1 and groups[1]["params"][0] is model.absorbing_output
+    assert sum(len(g["params"]) for g in groups) == len(list(model.parameters()))
+    # At scale 1 there is one group, as optimiser states saved before the option expect.
+    plain = TeacherRewardModel(2, 2, [0.5, 0.5], RewardModelConfig(hidden_sizes=[8], absorbing_learning_rate_scale=1.0))
+    assert len(PreferenceTrainer(plain, np.random.default_rng(0)).optimizer.param_groups) == 1
+    with pytest.raises(ValueError, match="absorbing_learning_rate_scale must be > 0"):
+        RewardModelConfig(absorbing_learning_rate_scale=0.0)
+
+
 @pytest.mark.parametrize("absorbing_reward", ["embedding", "constant"])
 def test_relabelling_cache_carries_the_shift_of_each_model_version(
     make_buffer, fill, tmp_path, one_torch_thread, absorbing_reward

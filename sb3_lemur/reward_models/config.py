@@ -80,8 +80,6 @@ class RewardModelConfig:
             raise ValueError(f"label_weights {self.label_weights!r} is unknown: use one of {list(LABEL_WEIGHTS)}")
         if self.absorbing_reward not in ABSORBING_REWARDS:
             raise ValueError(f"absorbing_reward {self.absorbing_reward!r} is unknown: use one of {list(ABSORBING_REWARDS)}")
-        if self.absorbing_learning_rate_scale <= 0:
-            raise ValueError(f"absorbing_learning_rate_scale must be positive, got {self.absorbing_learning_rate_scale}")
         if self.kind == "ensemble" and self.conditioning != "anchor":
             raise ValueError("the ensemble reward model is unconditioned: set conditioning='anchor'")
         if self.kappa <= 0 or self.batch_size < 1 or self.learning_rate <= 0:

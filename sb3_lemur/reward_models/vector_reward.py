@@ -205,8 +205,8 @@ def load_teacher_model(
                 f"but the env has {expected}: load it with the env it was trained on"
             )
     # Files written before the absorbing state existed hold a model without one; those written before its
-    # parametrisation could be chosen hold the input embedding.
-    config = {"absorbing": False, "absorbing_reward": "embedding", **payload["config"]}
+    # parametrisation and learning rate could be chosen hold the input embedding, learning at the model's rate.
+    config = {"absorbing": False, "absorbing_reward": "embedding", "absorbing_learning_rate_scale": 1.0, **payload["config"]}
     model = TeacherRewardModel(
         payload["obs_dim"],
         payload["action_dim"],
