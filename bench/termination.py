@@ -8,8 +8,10 @@ the per-state Spearman correlation.
     python bench/termination.py [--queries 300] [--variants absorbing,today]
 
 Variants: ``absorbing`` (the defaults: segments padded after a termination, at most 35 % of the queried ones
-(``max_padded_share``), a learned constant absorbing reward (``reward_model.absorbing_reward: constant``), the vector
-reward shifted so that the absorbing state is worth zero), ``today`` (``pad_terminations=False``,
+(``max_padded_share``), a learned constant absorbing reward (``reward_model.absorbing_reward: constant``) at 1000x the
+model's learning rate (``absorbing_learning_rate_scale``), the vector reward shifted so that the absorbing state is
+worth zero), ``capped35_lr1`` (the same at the model's learning rate), ``fast_absorbing`` / ``fast_absorbing_capped25``
+/ ``fast_absorbing_uncapped`` (at 100x, capped at 35 % / 25 % / not capped), ``today`` (``pad_terminations=False``,
 ``reward_model.absorbing=False``: the behaviour before issue 15), ``embedding`` (the defaults before: uniform padded
 segments, the absorbing reward as a learned input embedding), ``constant`` (uniform padded segments, constant absorbing
 reward), ``pad_only`` (padded segments, padded steps fixed at zero learned reward, no learned absorbing reward), and
@@ -46,7 +48,15 @@ ACTION_SCALES = (0.0, 0.1, 0.3, 1.0)
 NEAR_END = 20  # held-out steps this close to their episode's end (a fall) are scored apart
 VARIANTS = {
     # the defaults: padded segments (at most 35 % of the queried ones), a learned constant absorbing reward, shifted
-    "absorbing": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "constant", "max_padded_share": 0.35},
+    "absorbing": {
+        "pad_terminations": True,
+        "absorbing": True,
+        "absorbing_reward": "constant",
+        "max_padded_share": 0.35,
+        "lr_scale": 1000.0,
+    },
+    # the same at the model's learning rate (the defaults of commit 8a63186)
+    "capped35_lr1": {"pad_terminations": True, "absorbing": True, "absorbing_reward": "constant", "max_padded_share": 0.35},
     "today": {"pad_terminations": False, "absorbing": False},
     "fast_absorbing": {
         "pad_terminations": True,
@@ -54,13 +64,6 @@ VARIANTS = {
         "absorbing_reward": "constant",
         "max_padded_share": 0.35,
         "lr_scale": 100.0,
-    },
-    "fast1000_absorbing": {
-        "pad_terminations": True,
-        "absorbing": True,
-        "absorbing_reward": "constant",
-        "max_padded_share": 0.35,
-        "lr_scale": 1000.0,
     },
     "fast_absorbing_capped25": {
         "pad_terminations": True,

@@ -372,7 +372,9 @@ def test_a_config_yml_saved_before_typed_configs_still_loads_and_resumes(tmp_pat
     as_it_ran = dataclasses.replace(
         expected,
         max_padded_share=None,
-        reward_model=dataclasses.replace(expected.reward_model, absorbing_reward="embedding"),
+        reward_model=dataclasses.replace(
+            expected.reward_model, absorbing_reward="embedding", absorbing_learning_rate_scale=1.0
+        ),
     )
     try:
         assert resumed_dir == run_dir and target == 6000 and lemur.config == as_it_ran

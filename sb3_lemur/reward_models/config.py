@@ -67,7 +67,7 @@ class RewardModelConfig:
     epochs_update: int = 30
     absorbing: bool = True
     absorbing_reward: str = "constant"
-    absorbing_learning_rate_scale: float = 1.0
+    absorbing_learning_rate_scale: float = 1000.0
     validation_fraction: float = 0.0
     early_stopping_patience: int = 0
 
