@@ -261,17 +261,6 @@ class RelabelingReplayBuffer(ReplayBuffer):
         env_inds = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # noqa: NPY002  (as SB3)
         return self.samples_at(batch_inds, env_inds, self._weight, env)
 
-    def sample_weighted(
-        self, batch_size: int, weight: np.ndarray | None, env: VecNormalize | None = None
-    ) -> ReplayBufferSamples:
-        """Sample a batch whose rewards are the current vector rewards scalarised with ``weight``.
-
-        :param batch_size: number of transitions
-        :param weight: the member's weight (m,); None is allowed only for a one-dimensional reward
-        :param env: VecNormalize env whose observation and reward statistics apply (as SB3)
-        """
-        return self.samples_at(*self.sample_positions(batch_size), weight, env)
-
     def sample_positions(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
         """Rows and env columns of a uniform batch, drawn as SB3 draws them (from the global numpy generator, which
         ``set_random_seed`` seeds).

@@ -147,10 +147,10 @@ class PreferenceTrainer:
         config = model.config
         # The absorbing reward gets a parameter group of its own only when it learns at its own rate (so optimiser
         # states saved with one group still load).
-        scale = config.absorbing_learning_rate_scale
-        absorbing = [p for name, p in model.named_parameters() if name.startswith("absorbing_") and scale != 1.0]
-        others = [p for name, p in model.named_parameters() if not any(p is q for q in absorbing)]
-        groups: list[dict[str, Any]] = [{"params": others}]
+        own_rate = config.absorbing_learning_rate_scale != 1.0
+        named = list(model.named_parameters())
+        groups: list[dict[str, Any]] = [{"params": [p for n, p in named if not (own_rate and n.startswith("absorbing_"))]}]
+        absorbing = [p for n, p in named if own_rate and n.startswith("absorbing_")]
         if absorbing:
             groups.append({"params": absorbing, "lr": config.learning_rate * config.absorbing_learning_rate_scale})
         self.optimizer = th.optim.Adam(groups, lr=config.learning_rate, weight_decay=config.weight_decay)
