@@ -32,6 +32,7 @@ from sb3_lemur.metrics.front import non_dominated_mask
 DEFAULT_X_KEY = "population/env_steps"
 HYPERVOLUME_KEY = "validation/hypervolume"
 TEACHER_RETURN_KEY = "validation/gt_teacher_{}_return"
+ALIGNMENT_PREFIX = "alignment/"
 MAX_GRID_POINTS = 500
 _TEACHER_RETURN_PATTERN = re.compile(r"^validation/gt_teacher_(.+)_return$")
 
@@ -243,6 +244,8 @@ def _key_title(key: str) -> str:
     match = _TEACHER_RETURN_PATTERN.match(key)
     if match is not None:
         return f"teacher {match.group(1)}"
+    if key.startswith(ALIGNMENT_PREFIX):
+        return f"reward alignment: {key[len(ALIGNMENT_PREFIX) :]}"
     return "hypervolume" if key == HYPERVOLUME_KEY else key
 
 
@@ -270,14 +273,20 @@ def _numbers(column: pd.Series) -> np.ndarray:
 
 
 def plot_learning_curves(
-    runs: Sequence[Run], out_dir: str | Path, x_key: str = DEFAULT_X_KEY, keys: Sequence[str] | None = None
+    runs: Sequence[Run],
+    out_dir: str | Path,
+    x_key: str = DEFAULT_X_KEY,
+    keys: Sequence[str] | None = None,
+    stem: str = "learning_curves",
 ) -> list[Path]:
-    """Per env, ``learning_curves_<env>.png``: one panel per key, one line per algo (mean and standard error over runs).
+    """Per env, ``<stem>_<env>.png``: one panel per key, one line per algo (mean and standard error over runs).
 
     :param runs: runs as :func:`load_runs` returns them; those without ``x_key`` in their progress are left out
     :param out_dir: folder to write into (created if missing)
     :param x_key: progress column of the x axis
-    :param keys: progress columns to draw (default: each teacher's ground-truth return, then the hypervolume)
+    :param keys: progress columns to draw (default: each teacher's ground-truth return, then the hypervolume); an env
+        whose runs logged none of them gets no figure
+    :param stem: file name before ``_<env>.png``
     :return: the files written
     """
     out_path = Path(out_dir)
@@ -314,7 +323,7 @@ def plot_learning_curves(
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize="small")
         figure.suptitle(f"{env}: mean and standard error over runs")
-        written.append(_save(figure, out_path / f"learning_curves_{_file_stem(env)}.png"))
+        written.append(_save(figure, out_path / f"{stem}_{_file_stem(env)}.png"))
     return written
 
 

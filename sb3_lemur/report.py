@@ -234,12 +234,20 @@ def table(groups: dict[tuple[str, str], list[plot.Run]], columns: Sequence[Colum
 
 
 # ---------------------------------------------------------------------- the report
+ALIGNMENT_CURVE_KEYS = ("alignment/spearman", "alignment/tac")
+
+
 def draw_plots(runs: Sequence[plot.Run], out_dir: Path) -> list[Path]:
-    """Per env, learning curves and final fronts, one colour per method (:mod:`sb3_lemur.plot`'s figures)."""
+    """Per env, learning curves, final fronts and, where runs learned rewards, their alignment over training, one
+    colour per method (:mod:`sb3_lemur.plot`'s figures)."""
     with warnings.catch_warnings():
         # A run without progress (e.g. cut short before its first evaluation) is simply not drawn.
         warnings.simplefilter("ignore", UserWarning)
-        return plot.plot_learning_curves(runs, out_dir) + plot.plot_fronts(runs, out_dir)
+        return (
+            plot.plot_learning_curves(runs, out_dir)
+            + plot.plot_fronts(runs, out_dir)
+            + plot.plot_learning_curves(runs, out_dir, keys=ALIGNMENT_CURVE_KEYS, stem="reward_alignment")
+        )
 
 
 def render(runs: Sequence[plot.Run], log_dir: str | Path, figures: Sequence[Path] = (), base: Path | None = None) -> str:

@@ -6,8 +6,10 @@ import json
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
+from matplotlib.image import imread
 
 from sb3_lemur import experiment, report
 
@@ -228,6 +230,23 @@ def test_report_tables_hold_mean_and_sample_std_over_seeds(tmp_path, capsys):
     assert row(markdown, "Budget", "oracle") == ["2", "500 ± 0", "-", "8.000 ± 0.000"]
     for figure in (f"learning_curves_{ENV}.png", f"pareto_front_{ENV}.png"):
         assert (log / "plots" / figure).is_file() and f"](plots/{figure})" in markdown
+    # No run logged its reward alignment over training: no alignment figure.
+    assert not (log / "plots" / f"reward_alignment_{ENV}.png").exists()
+
+
+def test_report_draws_reward_alignment_over_training_when_runs_logged_it(tmp_path):
+    log = tmp_path / "logs"
+    write_run(log / "lemur" / f"{ENV}_1", "lemur", 0, 100.0, 2.0, alignment(0.5), {"A": 10}, 10.0)
+    write_run(log / "oracle" / f"{ENV}_1", "oracle", 0, 200.0, 5.0, None, {}, 8.0)
+    progress = log / "lemur" / f"{ENV}_1" / "progress.csv"
+    lines = progress.read_text().splitlines()
+    lines = [lines[0] + ",alignment/spearman"] + [line + f",{0.2 * i}" for i, line in enumerate(lines[1:], 1)]
+    progress.write_text("\n".join(lines) + "\n")
+
+    markdown = report.main([str(log)])
+    figure = log / "plots" / f"reward_alignment_{ENV}.png"
+    assert figure.is_file() and f"](plots/{figure.name})" in markdown
+    assert np.ptp(imread(figure)[..., :3]) > 0.5
 
 
 def test_report_names_methods_after_experiment_entries(tmp_path):
