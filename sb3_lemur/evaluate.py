@@ -1,7 +1,10 @@
-"""Re-evaluate a run's saved members: ``python -m sb3_lemur.evaluate RUN_DIR [--episodes N]``.
+"""Re-evaluate a run's saved members: ``python -m sb3_lemur.evaluate RUN_DIR [--episodes N] [--archive]``.
 
 Loads the last checkpoint, runs every member for N deterministic episodes on a fresh env, prints the ground-truth
-teacher returns per member and the front metrics, and writes ``RUN_DIR/evaluation.json``.
+teacher returns per member and the front metrics, and writes ``RUN_DIR/evaluation.json``. With ``--archive`` it also
+plays every policy of the run's Pareto archive (the non-dominated policies of all evaluations during training, chosen
+on learned returns: the set MORL/D returns and morl-baselines reports) and adds their ground-truth front and metrics
+under ``"archive"``; ``python -m sb3_lemur.report`` then shows its hypervolume next to the final members'.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(prog="python -m sb3_lemur.evaluate", description=__doc__.split("\n")[0])
     parser.add_argument("run_dir")
     parser.add_argument("--episodes", type=int, default=5, help="deterministic episodes per member")
+    parser.add_argument("--archive", action="store_true", help="also evaluate every policy of the Pareto archive")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         print(f"error: --episodes must be a positive number of episodes per member, got {args.episodes}", file=sys.stderr)
@@ -33,6 +37,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         print(f"error: {args.run_dir} stopped during pre-training: it has no population to evaluate yet", file=sys.stderr)
         raise SystemExit(2)
     lemur.population.eval_episodes = args.episodes
+    # The archive first: evaluating the members offers them to the archive, which would change the set to score.
+    archive = lemur.population.evaluate_archive(args.episodes) if args.archive else None
     lemur.population.evaluate()
     results = lemur.results()
     results["eval_episodes"] = args.episodes
@@ -40,6 +46,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         print(f"member {member['member']} weight {[round(w, 3) for w in member['weight']]}: teacher returns "
               f"{[round(r, 2) for r in member['teacher_return'] or []]}")  # fmt: skip
     print(f"hypervolume {results['hypervolume']}, sparsity {results['sparsity']}, eum {results['eum']}")
+    if archive is not None:
+        results["archive"] = archive
+        if archive:
+            print(f"archive: {len(archive['front'])} policies, hypervolume {archive.get('hypervolume')}, eum {archive['eum']}")
+        else:
+            print("archive: empty, or no ground-truth teachers to score it")
     path = Path(args.run_dir) / "evaluation.json"
     path.write_text(json.dumps(results, indent=2))
     print(f"written: {path}")

@@ -8,7 +8,9 @@ env and method, and writes three tables, each cell the mean ± sample standard d
 (``n`` of them, one per seed):
 
 - front quality: hypervolume, sparsity and expected utility (EUM) of the final front, and the hypervolume as a fraction
-  of the Oracle's on the same env (the ratio of the group means);
+  of the Oracle's on the same env (the ratio of the group means); where runs were re-evaluated with
+  ``python -m sb3_lemur.evaluate RUN_DIR --archive``, the same for their Pareto archive (MORL/D's output set, what
+  morl-baselines reports);
 - reward models: the learned rewards' alignment with the teachers' true utilities (spearman, pearson, voc_traj,
   kendall_tau, tac); ``-`` where a method learns none (the Oracle);
 - fairness (FPbRL's own criterion, for every method): the Generalized Gini welfare (weights proportional to 1/2^i on the
@@ -19,7 +21,8 @@ env and method, and writes three tables, each cell the mean ± sample standard d
 A method is the experiment entry's name in an experiment tree (with its algo in brackets where they differ), else the
 algo. A cell whose metric is null in some runs averages the others and says over how many, ``(n=k)``. Per env, the
 learning curves (one panel per teacher's ground-truth return and the hypervolume) and the final fronts of all methods
-are drawn side by side with :mod:`sb3_lemur.plot` into ``plots/`` beside ``OUT.md`` and linked from it. The Markdown
+are drawn side by side with :mod:`sb3_lemur.plot` into ``plots/`` beside ``OUT.md`` and linked from it, with the
+learned rewards' alignment (Spearman, TAC) over training where runs logged it. The Markdown
 goes to stdout and to ``OUT.md`` (default ``LOG_DIR/report.md``).
 """
 
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
 import os
 import re
@@ -42,6 +46,7 @@ from sb3_lemur import plot
 from sb3_lemur.metrics.fairness import fairness_metrics, ggf, ggf_weights
 
 RESULTS_FILE = "results.json"
+EVALUATION_FILE = "evaluation.json"  # python -m sb3_lemur.evaluate RUN_DIR --archive
 ALIGNMENT_KEYS = ("spearman", "pearson", "voc_traj", "kendall_tau", "tac")
 _SEED_FOLDER = re.compile(r"^seed_\d+$")
 
@@ -70,8 +75,22 @@ def find_runs(log_dir: str | Path) -> list[plot.Run]:
     for tree in sorted({run_dir.parent.parent for run_dir in run_dirs}):
         for run in plot.load_runs(tree):
             if run.path.resolve() in run_dirs and run.results is not None:
-                runs.append(dataclasses.replace(run, algo=_method(run)))
+                runs.append(dataclasses.replace(run, algo=_method(run), results=_with_archive(run)))
     return sorted(runs, key=lambda run: (run.env, run.algo, str(run.path)))
+
+
+def _with_archive(run: plot.Run) -> dict[str, Any] | None:
+    """``results.json``, plus under ``"archive"`` the archive evaluation that ``python -m sb3_lemur.evaluate RUN_DIR
+    --archive`` wrote to ``evaluation.json`` (when there is one)."""
+    path = run.path / EVALUATION_FILE
+    if run.results is None or not path.is_file():
+        return run.results
+    try:
+        archive = json.loads(path.read_text()).get("archive")
+    except (OSError, ValueError, AttributeError):
+        warnings.warn(f"{path}: unreadable, leaving its archive evaluation out", stacklevel=3)
+        return run.results
+    return {**run.results, "archive": archive} if isinstance(archive, dict) and archive else run.results
 
 
 def group_runs(runs: Sequence[plot.Run]) -> dict[tuple[str, str], list[plot.Run]]:
@@ -187,27 +206,43 @@ def _is_oracle(runs: Sequence[plot.Run]) -> bool:
     return all(str((run.results or {}).get("algo")) == "oracle" for run in runs)
 
 
-def _mean_hypervolume(runs: Sequence[plot.Run]) -> float | None:
-    values = [v for v in (_number((run.results or {}).get("hypervolume")) for run in runs) if v is not None]
+def _mean_hypervolume(runs: Sequence[plot.Run], section: str | None = None) -> float | None:
+    sections = [(run.results or {}) if section is None else ((run.results or {}).get(section) or {}) for run in runs]
+    values = [v for v in (_number(values.get("hypervolume")) for values in sections) if v is not None]
     return float(np.mean(values)) if values else None
 
 
-def oracle_ratio_column(groups: dict[tuple[str, str], list[plot.Run]]) -> Column:
+def oracle_ratio_column(groups: dict[tuple[str, str], list[plot.Run]], section: str | None = None) -> Column:
     """``HV / Oracle``: a group's mean hypervolume over the mean of the Oracle's runs on the same env (``-`` without
     an Oracle group on that env, or for the Oracle itself).
 
     :param groups: as :func:`group_runs` returns them
+    :param section: ``"archive"``: the archives' hypervolumes instead of the final members'
     """
-    oracle = {env: _mean_hypervolume(runs) for (env, _), runs in groups.items() if _is_oracle(runs)}
+    oracle = {env: _mean_hypervolume(runs, section) for (env, _), runs in groups.items() if _is_oracle(runs)}
 
     def cell(runs: list[plot.Run]) -> str:
         reference = oracle.get(runs[0].env)
-        mean = _mean_hypervolume(runs)
+        mean = _mean_hypervolume(runs, section)
         if _is_oracle(runs) or reference is None or mean is None or reference <= 0:
             return "-"
         return f"{mean / reference:.2f}"
 
-    return ("HV / Oracle", cell)
+    return ("HV / Oracle" if section is None else f"{section} HV / Oracle", cell)
+
+
+def archive_columns(groups: dict[tuple[str, str], list[plot.Run]]) -> list[Column]:
+    """The archive's hypervolume, EUM and HV / Oracle, where some run has an archive evaluation (else none).
+
+    :param groups: as :func:`group_runs` returns them
+    """
+    if not any("archive" in (run.results or {}) for runs in groups.values() for run in runs):
+        return []
+    return [
+        ("archive HV", _metric("hypervolume", "archive")),
+        ("archive EUM", _metric("eum", "archive")),
+        oracle_ratio_column(groups, "archive"),
+    ]
 
 
 REWARD_COLUMNS: list[Column] = [(key, _metric(key, "reward_alignment")) for key in ALIGNMENT_KEYS]
@@ -264,7 +299,7 @@ def render(runs: Sequence[plot.Run], log_dir: str | Path, figures: Sequence[Path
         f"{len(runs)} runs (`results.json`) in {len(groups)} groups. Cells: mean ± sample std (ddof=1) over the "
         "group's n runs; `-`: no value (e.g. the Oracle learns no reward model); `(n=k)`: only k runs have a value.",
         "## Front quality (ground-truth teacher returns of the final members)",
-        table(groups, [*FRONT_COLUMNS, oracle_ratio_column(groups)]),
+        table(groups, [*FRONT_COLUMNS, oracle_ratio_column(groups), *archive_columns(groups)]),
         "## Reward models (alignment of the learned rewards with the teachers' true utilities)",
         table(groups, REWARD_COLUMNS),
         "## Fairness (the fairest final member: highest Generalized Gini welfare of its teacher returns)",

@@ -234,6 +234,25 @@ def test_report_tables_hold_mean_and_sample_std_over_seeds(tmp_path, capsys):
     assert not (log / "plots" / f"reward_alignment_{ENV}.png").exists()
 
 
+def test_report_adds_the_archive_evaluation_where_runs_have_one(tmp_path):
+    log = tmp_path / "logs"
+    write_run(log / "lemur" / f"{ENV}_1", "lemur", 0, 100.0, 2.0, alignment(0.5), {"A": 10}, 10.0, -20.0)
+    write_run(log / "lemur" / f"{ENV}_2", "lemur", 1, 120.0, 4.0, alignment(0.7), {"A": 10}, 14.0, -22.0)
+    write_run(log / "oracle" / f"{ENV}_1", "oracle", 0, 200.0, 5.0, None, {}, 8.0, -30.0)
+    markdown = report.main([str(log), "--no-plots"])
+    assert "archive HV" not in markdown  # no run was re-evaluated with --archive: the table is as before
+
+    archive = {"front": [[1.0, 2.0]], "steps": [250], "members": [0], "hypervolume": 300.0, "eum": 5.0}
+    (log / "lemur" / f"{ENV}_1" / "evaluation.json").write_text(json.dumps({"archive": archive}))
+    (log / "oracle" / f"{ENV}_1" / "evaluation.json").write_text(json.dumps({"archive": {**archive, "hypervolume": 400.0}}))
+    (log / "lemur" / f"{ENV}_2" / "evaluation.json").write_text("{not json")  # damaged: that run has no archive cell
+    with pytest.warns(UserWarning, match="unreadable"):
+        markdown = report.main([str(log), "--no-plots"])
+    # hypervolume, sparsity, EUM, HV / Oracle, then archive HV, archive EUM, archive HV / Oracle (300 / 400)
+    assert row(markdown, "Front quality", "lemur")[5:] == ["300.0 (n=1)", "5.000 (n=1)", "0.75"]
+    assert row(markdown, "Front quality", "oracle")[5:] == ["400.0", "5.000", "-"]
+
+
 def test_report_draws_reward_alignment_over_training_when_runs_logged_it(tmp_path):
     log = tmp_path / "logs"
     write_run(log / "lemur" / f"{ENV}_1", "lemur", 0, 100.0, 2.0, alignment(0.5), {"A": 10}, 10.0)

@@ -15,6 +15,7 @@ import pytest
 import torch as th
 import yaml
 
+from sb3_lemur.algorithms import load_run
 from sb3_lemur.config import configured_envs, load_zoo_config
 from sb3_lemur.env_util import make_mo_env
 from sb3_lemur.lemur import LEMUR
@@ -268,6 +269,31 @@ def test_evaluate_cli_re_evaluates_saved_members(tmp_path: Path, capsys) -> None
     assert "member 0 weight" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         evaluate_main([str(tmp_path)])
+
+
+def test_evaluate_archive_scores_every_archived_policy_and_restores_the_member(tmp_path: Path, capsys) -> None:
+    from sb3_lemur.evaluate import main as evaluate_main
+
+    params = ["n_timesteps:750", "explorer_steps:300", "population.exchange_every:250", "queries_per_session:20"]
+    train_main(["--env", ENV_ID, "-f", str(tmp_path), "--verbose", "0", "--no-plots", "-params", *params, "total_queries:20"])
+    run_dir = tmp_path / "lemur" / f"{ENV_ID}_1"
+    results = evaluate_main([str(run_dir), "--episodes", "1", "--archive"])
+    archive = json.loads((run_dir / "evaluation.json").read_text())["archive"]
+    assert archive == results["archive"] and "archive:" in capsys.readouterr().out
+
+    lemur = load_run(run_dir, verbose=0)
+    population = lemur.population
+    entries = population.archive.entries
+    assert len(archive["front"]) == len(archive["steps"]) == len(entries) >= 1
+    assert archive["steps"] == [entry.step for entry in entries] and all(len(row) == 2 for row in archive["front"])
+    ref_point = np.asarray(results["ref_point"])
+    assert archive["hypervolume"] == pytest.approx(hypervolume(np.asarray(archive["front"]), ref_point))
+    # The member that plays the archived policies gets its own parameters back.
+    before = {key: value.clone() for key, value in population.members[0].policy.state_dict().items()}
+    again = population.evaluate_archive(episodes=1)
+    after = population.members[0].policy.state_dict()
+    assert all(th.equal(before[key], after[key]) for key in before)
+    np.testing.assert_allclose(again["front"], archive["front"], rtol=1e-5)  # same archived parameters, same episodes
 
 
 def test_reward_learning_demo_runs(tmp_path: Path) -> None:

@@ -185,6 +185,42 @@ class FrontReporter:
         """(N, m) members' discounted learned returns at the last evaluation."""
         return np.stack([e.learned_discounted for e in self.evaluations])
 
+    def evaluate_archive(self, member: Any, reward_function: TransitionReward, episodes: int | None = None) -> dict[str, Any]:
+        """Ground-truth evaluation of every archived policy: the set MORL/D returns, as morl-baselines reports it.
+
+        The archive was chosen on learned returns (the agent never sees the ground truth); here each archived policy is
+        loaded into ``member`` (restored afterwards) and played for fresh deterministic episodes, which are scored by
+        the teachers' true utilities for the report only.
+
+        :param member: a member whose policy class matches the archived parameters
+        :param reward_function: the learned vector reward (for the learned returns)
+        :param episodes: episodes per policy (default: ``eval_episodes``)
+        :return: ``front`` (one ground-truth teacher-return row per entry), ``steps``, ``members`` and the front
+            metrics of those rows; empty when there is no archive or no ground truth to score it
+        """
+        if self.teacher_weights is None or len(self.archive) == 0:
+            return {}
+        saved = {key: value.clone() for key, value in member.policy.state_dict().items()}
+        rows = []
+        try:
+            for entry in self.archive.entries:
+                member.policy.load_state_dict(entry.policy_state)
+                evaluation = evaluate_member(
+                    member, self.eval_env, reward_function, episodes or self.eval_episodes, self.gamma,
+                    self.teacher_weights, entry.weight, seed=self.seed + 20_000,
+                )  # fmt: skip
+                rows.append(evaluation.teacher_return)
+        finally:
+            member.policy.load_state_dict(saved)
+        front = np.stack(rows)
+        out: dict[str, Any] = {
+            "front": front.tolist(),
+            "steps": [int(entry.step) for entry in self.archive.entries],
+            "members": [int(entry.member) for entry in self.archive.entries],
+        }
+        out.update(front_metrics(front, self.ref_point))
+        return out
+
     def refresh_archive(self, reward_function: TransitionReward) -> int:
         """Rescore the Pareto archive under the current vector reward (after every reward-model update), so that PSA
         compares members with archived policies under the same rewards.
@@ -339,6 +375,16 @@ class PopulationBase:
     def learned_front(self) -> np.ndarray:
         """(N, m) members' discounted learned returns at the last evaluation."""
         return self.front.learned_front()
+
+    def evaluate_archive(self, episodes: int | None = None) -> dict[str, Any]:
+        """Ground-truth teacher returns of every archived policy, with their front metrics (see
+        :meth:`FrontReporter.evaluate_archive`).
+
+        :param episodes: deterministic episodes per archived policy (default: ``eval_episodes``)
+        """
+        if not self.members:
+            return {}
+        return self.front.evaluate_archive(self.members[0], self.reward_function, episodes)
 
     def report(self) -> dict[str, Any]:
         """The last evaluation as plain numbers: ground-truth front and its metrics (when teacher weights are known)."""
