@@ -3,8 +3,9 @@
     python bench/lemur_vs_oracle.py [--env mo-halfcheetah-v5] [--steps 50000] [--explorer-steps 10000] [--seed 0]
 
 Both runs use the env's block of zoo_configs/lemur.yml with the overrides below (smaller budget, batch 256). Prints one
-JSON object on its last line: both hypervolumes (ground-truth teacher returns, the config's reference point), their
-ratio, and LEMUR's reward-alignment figures.
+JSON object on its last line: both hypervolumes (ground-truth teacher returns of the final members, the config's
+reference point), their ratio, the same for each run's Pareto archive (every archived policy re-played: the set MORL/D
+returns, as morl-baselines reports it), and LEMUR's reward-alignment figures.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ def run(env_id: str, oracle: bool, overrides: list[str], seed: int, run_dir: str
     lemur.learn()
     results = lemur.results()
     results["wall_time_s"] = time.perf_counter() - start
+    # MORL/D's output set as morl-baselines reports it: every archived policy, re-played and scored by the teachers.
+    results["archive"] = lemur.population.evaluate_archive() if lemur.population is not None else {}
     return results
 
 
@@ -71,6 +74,13 @@ def main() -> None:
         "lemur_hypervolume": lemur["hypervolume"],
         "oracle_hypervolume": oracle["hypervolume"],
         "hypervolume_ratio": lemur["hypervolume"] / oracle["hypervolume"] if oracle["hypervolume"] else None,
+        "lemur_archive_hypervolume": lemur["archive"].get("hypervolume"),
+        "oracle_archive_hypervolume": oracle["archive"].get("hypervolume"),
+        "archive_hypervolume_ratio": (
+            lemur["archive"]["hypervolume"] / oracle["archive"]["hypervolume"]
+            if lemur["archive"].get("hypervolume") is not None and oracle["archive"].get("hypervolume")
+            else None
+        ),
         "lemur_spearman": (lemur["reward_alignment"] or {}).get("spearman"),
         "lemur_reward_alignment": lemur["reward_alignment"],
         "lemur_front": lemur["front"],
