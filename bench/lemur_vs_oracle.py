@@ -33,6 +33,13 @@ def run(env_id: str, oracle: bool, overrides: list[str], seed: int, run_dir: str
     return results
 
 
+def ratio(lemur_hypervolume: float | None, oracle_hypervolume: float | None) -> float | None:
+    """LEMUR's hypervolume over the Oracle's, or None where either is missing or the Oracle's is zero."""
+    if lemur_hypervolume is None or not oracle_hypervolume:
+        return None
+    return lemur_hypervolume / oracle_hypervolume
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--env", default="mo-halfcheetah-v5")
@@ -73,14 +80,10 @@ def main() -> None:
         "ref_point": lemur["ref_point"],
         "lemur_hypervolume": lemur["hypervolume"],
         "oracle_hypervolume": oracle["hypervolume"],
-        "hypervolume_ratio": lemur["hypervolume"] / oracle["hypervolume"] if oracle["hypervolume"] else None,
+        "hypervolume_ratio": ratio(lemur["hypervolume"], oracle["hypervolume"]),
         "lemur_archive_hypervolume": lemur["archive"].get("hypervolume"),
         "oracle_archive_hypervolume": oracle["archive"].get("hypervolume"),
-        "archive_hypervolume_ratio": (
-            lemur["archive"]["hypervolume"] / oracle["archive"]["hypervolume"]
-            if lemur["archive"].get("hypervolume") is not None and oracle["archive"].get("hypervolume")
-            else None
-        ),
+        "archive_hypervolume_ratio": ratio(lemur["archive"].get("hypervolume"), oracle["archive"].get("hypervolume")),
         "lemur_spearman": (lemur["reward_alignment"] or {}).get("spearman"),
         "lemur_reward_alignment": lemur["reward_alignment"],
         "lemur_front": lemur["front"],
