@@ -1,0 +1,93 @@
+"""Does a run's learned reward prefer keeping still to running? A probe of its final reward models.
+
+``python experiments/learned_return_probe.py RUN_DIR ORACLE_RUN_DIR [--episodes N]``
+
+Plays N episodes each of four policies on a fresh env: keeping still (zero action), uniformly random, and the Oracle
+run's final members closest to each teacher (weights (1, 0) and (0, 1)). For each policy it prints, per teacher,
+the mean ground-truth return (the anchor's utility of the native reward vector) and the mean return under the run's
+learned reward model for that teacher. Where a teacher's learned return of keeping still is above that of the
+Oracle's running policies while its true return is far below, the learned reward steers the members to keep still.
+The last line is one JSON object. Both runs need their checkpoints (``evaluate`` loads them the same way).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+
+from sb3_lemur.algorithms import load_run
+from sb3_lemur.env_util import make_mo_env
+
+
+def play(env_id: str, policy: Callable[[np.ndarray], np.ndarray], episodes: int, seed: int) -> list[dict[str, np.ndarray]]:
+    """Roll out ``policy`` for ``episodes`` episodes: observations, actions, next observations and vector rewards."""
+    env = make_mo_env(env_id)
+    out = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        rows: dict[str, list[Any]] = {"obs": [], "act": [], "next": [], "vec": []}
+        done = False
+        while not done:
+            action = policy(obs)
+            nxt, vec, terminated, truncated, _ = env.step(action)
+            for key, value in zip(rows, (obs, action, nxt, vec)):
+                rows[key].append(np.asarray(value, dtype=np.float32))
+            obs, done = nxt, terminated or truncated
+        out.append({key: np.stack(value) for key, value in rows.items()})
+    env.close()
+    return out
+
+
+def oracle_member(oracle: Any, weight: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """The Oracle run's final member closest to ``weight``, as a deterministic policy."""
+    return lambda obs: np.asarray(oracle.predict(obs, weight=weight)[0])
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("run_dir", help="a LEMUR (or Utilitarian) run with a checkpoint")
+    parser.add_argument("oracle_run_dir", help="an Oracle run on the same env, whose members give the running policies")
+    parser.add_argument("--episodes", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=1000)
+    args = parser.parse_args(argv)
+    run = load_run(args.run_dir, log_formats=["csv"], verbose=0)
+    oracle = load_run(args.oracle_run_dir, log_formats=["csv"], verbose=0)
+    env_id = run.env_id
+    space = run.eval_env.action_space
+    assert isinstance(space, gym.spaces.Box), "the probe plays continuous-action envs (a Box action space)"
+    low, high = np.asarray(space.low), np.asarray(space.high)
+    rng = np.random.default_rng(args.seed)
+    m = len(run.active)
+    policies: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+        "still": lambda obs: np.zeros(low.shape, dtype=np.float32),
+        "random": lambda obs: np.asarray(rng.uniform(low, high), dtype=np.float32),
+    }
+    for i, name in enumerate(run.active):
+        weight = np.eye(m)[i]
+        policies[f"oracle_member_for_{name}"] = oracle_member(oracle, weight)
+    reward = run.source.reward
+    anchors = {name: np.asarray(run.teacher(name).anchor, dtype=np.float64) for name in run.active}
+    table: dict[str, dict[str, dict[str, float]]] = {}
+    for label, policy in policies.items():
+        episodes = play(env_id, policy, args.episodes, args.seed)
+        true = {n: float(np.mean([(ep["vec"].astype(np.float64) @ anchors[n]).sum() for ep in episodes])) for n in run.active}
+        learned_rows = [reward(th.as_tensor(ep["obs"]), th.as_tensor(ep["act"]), th.as_tensor(ep["next"])).numpy()
+                        for ep in episodes]  # fmt: skip
+        columns = reward.teacher_names
+        learned = {n: float(np.mean([rows[:, columns.index(n)].sum() for rows in learned_rows])) for n in run.active}
+        table[label] = {n: {"true": true[n], "learned": learned[n]} for n in run.active}
+        print(label, {n: f"true {true[n]:.1f}, learned {learned[n]:.1f}" for n in run.active})
+    result = {"run_dir": str(args.run_dir), "oracle_run_dir": str(args.oracle_run_dir), "episodes": args.episodes,
+              "returns": table}  # fmt: skip
+    print(json.dumps(result))
+    return result
+
+
+if __name__ == "__main__":
+    main()
