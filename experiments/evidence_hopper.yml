@@ -1,5 +1,5 @@
 # Evidence on the paper's mo-hopper-v5 (issue 13): LEMUR, the Oracle, Utilitarian and LEMUR with the ensemble reward model
-# (the paper's main ablation), the paper's teachers (zoo_configs/lemur.yml), 2 seeds each, at the largest budget that
+# (the paper's main ablation), the paper's teachers (zoo_configs/lemur.yml), 3 seeds each, at the largest budget that
 # fits this machine across sessions. Results: docs/results.md and docs/results_hopper/.
 #
 #   python -m sb3_lemur.experiment experiments/evidence_hopper.yml --max-procs 1     # resumes; skips finished runs
@@ -12,7 +12,7 @@
 # Members: the zoo's default member (critic and entropy lr 1e-3, MO-SAC's init, batch 256 [1024], SB3's auto entropy
 # target; measured in bench/sample_efficiency.py). Reference point: the rule of sb3_lemur/metrics/reference.py.
 log_dir: logs/evidence_hopper
-seeds: [0, 1]
+seeds: [0, 1, 2]
 threads_per_run: 1
 runs:
   - name: lemur
