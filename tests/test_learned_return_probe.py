@@ -16,14 +16,7 @@ from sb3_lemur.train import main as train_main
 
 ENV_ID = "mo-two-goal-point-v0"
 PROBE = Path(__file__).resolve().parents[1] / "experiments" / "learned_return_probe.py"
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def load_probe():
