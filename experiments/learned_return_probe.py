@@ -4,7 +4,7 @@
 
 Plays N episodes each of four policies on a fresh env: keeping still (zero action), uniformly random, and the Oracle
 run's final members closest to each teacher (weights (1, 0) and (0, 1)). For each policy it prints, per teacher,
-the mean ground-truth return (the anchor's utility of the native reward vector) and the mean return under the run's
+the mean ground-truth return (the teacher's utility of the native reward vector) and the mean return under the run's
 learned reward model for that teacher. Where a teacher's learned return of keeping still is above that of the
 Oracle's running policies while its true return is far below, the learned reward steers the members to keep still.
 The last line is one JSON object. Both runs need their checkpoints (``evaluate`` loads them the same way).
@@ -19,29 +19,10 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import torch as th
 
 from sb3_lemur.algorithms import load_run
 from sb3_lemur.env_util import make_mo_env
-
-
-def play(env_id: str, policy: Callable[[np.ndarray], np.ndarray], episodes: int, seed: int) -> list[dict[str, np.ndarray]]:
-    """Roll out ``policy`` for ``episodes`` episodes: observations, actions, next observations and vector rewards."""
-    env = make_mo_env(env_id)
-    out = []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        rows: dict[str, list[Any]] = {"obs": [], "act": [], "next": [], "vec": []}
-        done = False
-        while not done:
-            action = policy(obs)
-            nxt, vec, terminated, truncated, _ = env.step(action)
-            for key, value in zip(rows, (obs, action, nxt, vec)):
-                rows[key].append(np.asarray(value, dtype=np.float32))
-            obs, done = nxt, terminated or truncated
-        out.append({key: np.stack(value) for key, value in rows.items()})
-    env.close()
-    return out
+from sb3_lemur.morld.evaluation import learned_rewards, play_episodes
 
 
 def oracle_member(oracle: Any, weight: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
@@ -60,7 +41,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     oracle = load_run(args.oracle_run_dir, log_formats=["csv"], verbose=0)
     env_id = run.env_id
     space = run.eval_env.action_space
-    assert isinstance(space, gym.spaces.Box), "the probe plays continuous-action envs (a Box action space)"
+    teacher_weights = run.ground_truth_weights(run.num_timesteps)  # (m, d): what the reports score returns by
+    if not isinstance(space, gym.spaces.Box) or teacher_weights is None:
+        raise SystemExit(f"error: {args.run_dir}: the probe needs a Box action space and scripted teachers")
     low, high = np.asarray(space.low), np.asarray(space.high)
     rng = np.random.default_rng(args.seed)
     m = len(run.active)
@@ -72,17 +55,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         weight = np.eye(m)[i]
         policies[f"oracle_member_for_{name}"] = oracle_member(oracle, weight)
     reward = run.source.reward
-    anchors = {name: np.asarray(run.teacher(name).anchor, dtype=np.float64) for name in run.active}
+    columns = [reward.teacher_names.index(name) for name in run.active]
+    env = make_mo_env(env_id)
     table: dict[str, dict[str, dict[str, float]]] = {}
     for label, policy in policies.items():
-        episodes = play(env_id, policy, args.episodes, args.seed)
-        true = {n: float(np.mean([(ep["vec"].astype(np.float64) @ anchors[n]).sum() for ep in episodes])) for n in run.active}
-        learned_rows = [reward(th.as_tensor(ep["obs"]), th.as_tensor(ep["act"]), th.as_tensor(ep["next"])).numpy()
-                        for ep in episodes]  # fmt: skip
-        columns = reward.teacher_names
-        learned = {n: float(np.mean([rows[:, columns.index(n)].sum() for rows in learned_rows])) for n in run.active}
-        table[label] = {n: {"true": true[n], "learned": learned[n]} for n in run.active}
-        print(label, {n: f"true {true[n]:.1f}, learned {learned[n]:.1f}" for n in run.active})
+        episodes = play_episodes(policy, env, args.episodes, args.seed)
+        true = np.mean([(ep.native_rewards.astype(np.float64) @ teacher_weights.T).sum(0) for ep in episodes], axis=0)
+        learned = np.mean([learned_rewards(reward, ep)[:, columns].sum(0) for ep in episodes], axis=0)
+        table[label] = {n: {"true": float(true[i]), "learned": float(learned[i])} for i, n in enumerate(run.active)}
+        print(label, {n: f"true {v['true']:.1f}, learned {v['learned']:.1f}" for n, v in table[label].items()})
+    env.close()
     result = {"run_dir": str(args.run_dir), "oracle_run_dir": str(args.oracle_run_dir), "episodes": args.episodes,
               "returns": table}  # fmt: skip
     print(json.dumps(result))

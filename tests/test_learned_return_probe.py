@@ -12,6 +12,8 @@ import pytest
 import torch as th
 
 from sb3_lemur.algorithms import load_run
+from sb3_lemur.env_util import make_mo_env
+from sb3_lemur.morld.evaluation import play_episodes
 from sb3_lemur.train import main as train_main
 
 ENV_ID = "mo-two-goal-point-v0"
@@ -43,13 +45,13 @@ def test_probe_reports_the_run_s_learned_and_true_returns_of_each_policy(tmp_pat
     # learned reward model on the same transitions.
     run = load_run(run_dir, log_formats=["csv"], verbose=0)
     space = run.eval_env.action_space
-    episodes = probe.play(ENV_ID, lambda obs: np.zeros(space.shape, dtype=np.float32), 2, 7)
+    episodes = play_episodes(lambda obs: np.zeros(space.shape, dtype=np.float32), make_mo_env(ENV_ID), 2, 7)
     reward = run.source.reward
     for index, name in enumerate(reward.teacher_names):
         anchor = np.asarray(run.teacher(name).anchor, dtype=np.float64)
-        true = np.mean([(ep["vec"].astype(np.float64) @ anchor).sum() for ep in episodes])
-        learned = np.mean([reward(*(th.as_tensor(ep[k]) for k in ("obs", "act", "next"))).numpy()[:, index].sum()
-                           for ep in episodes])  # fmt: skip
+        true = np.mean([(ep.native_rewards.astype(np.float64) @ anchor).sum() for ep in episodes])
+        transitions = [(ep.observations, ep.actions, ep.next_observations) for ep in episodes]
+        learned = np.mean([reward(*(th.as_tensor(x) for x in arrays)).numpy()[:, index].sum() for arrays in transitions])
         assert returns["still"][name]["true"] == pytest.approx(true, rel=1e-6)
         assert returns["still"][name]["learned"] == pytest.approx(learned, rel=1e-5, abs=1e-5)
     # Different policies, different returns: the probe plays each policy, not one episode four times.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import gymnasium as gym
@@ -85,6 +86,19 @@ def run_episodes(model: BaseAlgorithm, env: gym.Env, n_episodes: int, seed: int 
     """
     policy = model.policy
     policy.set_training_mode(False)
+    return play_episodes(lambda obs: greedy_action(policy, obs), env, n_episodes, seed)
+
+
+def play_episodes(
+    act: Callable[[np.ndarray], np.ndarray], env: gym.Env, n_episodes: int, seed: int | None = None
+) -> list[Episode]:
+    """Roll out episodes of any policy (an observation-to-action function) on a (non-vectorised) MO env.
+
+    :param act: the policy, one observation to one action
+    :param env: an MO-Gymnasium env returning vector rewards (no LinearReward)
+    :param n_episodes: how many
+    :param seed: seed of the first reset (then consecutive)
+    """
     episodes = []
     for index in range(n_episodes):
         obs, _ = env.reset(seed=None if seed is None else seed + index)
@@ -92,7 +106,7 @@ def run_episodes(model: BaseAlgorithm, env: gym.Env, n_episodes: int, seed: int 
         success: bool | None = None
         done = False
         while not done:
-            action = greedy_action(policy, obs)
+            action = act(obs)
             next_obs, reward, terminated, truncated, info = env.step(action)
             observations.append(np.asarray(obs, dtype=np.float32))
             actions.append(np.asarray(action, dtype=np.float32).reshape(-1))
@@ -185,5 +199,6 @@ __all__ = [
     "evaluate_member",
     "front_metrics",
     "learned_rewards",
+    "play_episodes",
     "run_episodes",
 ]
