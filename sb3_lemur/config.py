@@ -224,6 +224,9 @@ class LemurConfig:
     :param checkpoint_freq: MORL steps between checkpoints (0: only at stage ends)
     :param ref_point: hypervolume reference point in teacher-utility space, one entry per teacher (all teachers,
         including those that join later)
+    :param native_ref_point: a second reference point, in the env's native objectives (one entry per objective):
+        ``results.json`` then also scores the native vector returns there (``native_hypervolume``); MO-LunarLander's
+        is the MORL-Generalization benchmark's, the point the paper names (None: no such figure)
     :param n_envs: parallel training envs
     :param env_kwargs: env constructor arguments
     :param device: torch device
@@ -251,6 +254,7 @@ class LemurConfig:
     eval_episodes: int = 1
     checkpoint_freq: int = 50_000
     ref_point: list[float] | None = None
+    native_ref_point: list[float] | None = None
     n_envs: int = 1
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     device: str = "auto"

@@ -36,19 +36,21 @@ def reward_space_of(env: gym.Env) -> gym.spaces.Box:
 
 
 def make_mo_env(env_id: str, **kwargs: Any) -> gym.Env:
-    """``mo_gymnasium.make`` with a one-line error for unknown ids.
+    """``mo_gymnasium.make`` with a one-line error for unknown ids; MO-LunarLander gets ``info["success"]`` (its
+    landing, :class:`~sb3_lemur.envs.lunar_lander.LandingSuccess`), as Meta-World reports its own.
 
     :param env_id: a registered MO env id (MO-Gymnasium's, or this package's, e.g. ``mo-two-goal-point-v0``)
     :param kwargs: passed to the env constructor
     """
     import sb3_lemur.envs  # noqa: F401  (registers the shipped envs)
+    from sb3_lemur.envs.lunar_lander import LUNAR_LANDER_IDS, LandingSuccess
 
     try:
         env = mo_gym.make(env_id, **kwargs)
     except gym_error.Error as error:
         raise ValueError(f"unknown env id {env_id!r}: {error}") from None
     reward_space_of(env)
-    return env
+    return LandingSuccess(env) if env_id in LUNAR_LANDER_IDS else env
 
 
 def make_scalarized_env(env_id: str, **kwargs: Any) -> gym.Env:

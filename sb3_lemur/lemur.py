@@ -141,6 +141,11 @@ class LEMUR:
         self.eval_env = make_mo_env(env_id, **config.env_kwargs)
         native_dim = reward_space_of(self.eval_env).shape[0]
         check_teachers(config, env_id, native_dim, self.algo, recipe.accepts_humans, teachers)
+        if config.native_ref_point is not None and len(config.native_ref_point) != native_dim:
+            raise ConfigError(
+                f"native_ref_point has {len(config.native_ref_point)} entries but {env_id} has {native_dim} native "
+                "objectives: give one reference value per objective, or null"
+            )
         check_episode_length(self.eval_env, config.segment_length, env_id)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         clean_stale(self.run_dir)  # a checkpoint folder or file half-written when the last process died

@@ -255,6 +255,51 @@ def archive_columns(groups: dict[tuple[str, str], list[plot.Run]]) -> list[Colum
     ]
 
 
+def _policy_set_native_hypervolume(results: dict[str, Any]) -> Any:
+    return results.get("native_hypervolume") if results.get("front_set") == "archive" else None
+
+
+# (header, the figure in a run's results.json): shown where some run has the figure
+OPTIONAL_FIGURES: list[tuple[str, Callable[[dict[str, Any]], Any]]] = [
+    ("final members native HV", lambda results: (results.get("final_members") or {}).get("native_hypervolume")),
+    ("policy set native HV", _policy_set_native_hypervolume),
+    ("success rate", lambda results: results.get("success_rate")),
+    ("policy set success rate", lambda results: results.get("policy_set_success_rate")),
+]
+
+
+def _figure_cell(figure: Callable[[dict[str, Any]], Any]) -> Callable[[list[plot.Run]], str]:
+    def cell(runs: list[plot.Run]) -> str:
+        return mean_std([figure(run.results or {}) for run in runs], len(runs))
+
+    return cell
+
+
+def optional_columns(groups: dict[tuple[str, str], list[plot.Run]]) -> list[Column]:
+    """The hypervolume of the native returns at the config's ``native_ref_point`` (the final members', the policy
+    set's) and the success rates (the env's ``info["success"]``: Meta-World's task success, MO-LunarLander's landing),
+    each where some run has it.
+
+    :param groups: as :func:`group_runs` returns them
+    """
+    runs = [run for group in groups.values() for run in group]
+    columns: list[Column] = []
+    for header, figure in OPTIONAL_FIGURES:
+        if any(_number(figure(run.results or {})) is not None for run in runs):
+            columns.append((header, _figure_cell(figure)))
+    return columns
+
+
+def native_ref_points(runs: Sequence[plot.Run]) -> dict[str, list[float]]:
+    """Each env's ``native_ref_point`` (the first run's that has one), for the report's text."""
+    points: dict[str, list[float]] = {}
+    for run in runs:
+        point = (run.results or {}).get("native_ref_point")
+        if point and run.env not in points:
+            points[run.env] = point
+    return points
+
+
 REWARD_COLUMNS: list[Column] = [(key, _metric(key, "reward_alignment")) for key in ALIGNMENT_KEYS]
 FAIRNESS_COLUMNS: list[Column] = [
     ("welfare (GGF)", _fairness("welfare")),
@@ -295,6 +340,24 @@ def draw_plots(runs: Sequence[plot.Run], out_dir: Path) -> list[Path]:
         )
 
 
+def native_and_success(groups: dict[tuple[str, str], list[plot.Run]], runs: Sequence[plot.Run]) -> list[str]:
+    """The report's section of native-objective hypervolumes and success rates, where some run has one (else none).
+
+    :param groups: as :func:`group_runs` returns them
+    :param runs: the runs
+    """
+    columns = optional_columns(groups)
+    if not columns:
+        return []
+    points = native_ref_points(runs)
+    where = "; ".join(f"{env}: {point}" for env, point in points.items()) or "none"
+    return [
+        "## Native objectives and success (hypervolume of the native vector returns at the config's "
+        f'`native_ref_point`, {where}; success: the share of evaluation episodes with `info["success"]`)',
+        table(groups, columns),
+    ]
+
+
 def render(runs: Sequence[plot.Run], log_dir: str | Path, figures: Sequence[Path] = (), base: Path | None = None) -> str:
     """The report as Markdown.
 
@@ -311,6 +374,7 @@ def render(runs: Sequence[plot.Run], log_dir: str | Path, figures: Sequence[Path
         "## Front quality (teacher returns of the final members, then of the policy set: the Pareto archive re-played "
         "at the end of the run, where runs have one; learned returns, and no hypervolume, for human teachers)",
         table(groups, [*FRONT_COLUMNS, oracle_ratio_column(groups, "final_members"), *archive_columns(groups)]),
+        *native_and_success(groups, runs),
         "## Reward models (alignment of the learned rewards with the teachers' true utilities)",
         table(groups, REWARD_COLUMNS),
         "## Fairness (the fairest final member: highest Generalized Gini welfare of its teacher returns)",

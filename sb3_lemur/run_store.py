@@ -357,6 +357,21 @@ def restore_checkpoint(
 FRONT_KEYS = ("front", "front_discounted", "hypervolume", "hypervolume_discounted", "sparsity", "eum", "cardinality")
 
 
+def native_hypervolume(section: dict[str, Any], native_ref_point: Sequence[float] | None) -> float | None:
+    """The hypervolume of a front's native vector returns (``section["native_front"]``) at a reference point in the
+    env's native objectives (``native_ref_point``: MO-LunarLander's is the MORL-Generalization benchmark's), or None
+    without either.
+
+    :param section: a front as ``results.json`` holds it (the headline, ``final_members``)
+    :param native_ref_point: one entry per native objective, or None
+    """
+    points = section.get("native_front")
+    if native_ref_point is None or not points:
+        return None
+    reference = np.asarray(native_ref_point, dtype=np.float64)
+    return float(front_metrics(np.asarray(points, dtype=np.float64), reference)["hypervolume"])
+
+
 def final_members_front(population: Any) -> dict[str, Any]:
     """The final members' front, as ``results.json["final_members"]`` holds it: their true teacher returns with
     scripted teachers, their learned returns with human teachers (``front_returns`` says which), weights, metrics.
@@ -371,6 +386,7 @@ def final_members_front(population: Any) -> dict[str, Any]:
         out.update(front_metrics(learned, None), front=learned.tolist(), front_returns="learned")
         out["front_discounted"] = report.get("learned_front")
     out["learned_front"] = [evaluation.learned_return.tolist() for evaluation in population.evaluations]
+    out["native_front"] = report.get("native_front")
     return out
 
 
@@ -381,7 +397,9 @@ def run_results(run: Any, alignment: dict[str, Any] | None, extra: dict[str, Any
     The headline ``front`` and ``hypervolume`` (and the other front figures) are the Pareto archive's, re-played on
     fresh episodes (:meth:`~sb3_lemur.morld.front.FrontReporter.evaluate_archive`); ``final_members`` holds the final
     members' front. ``front_set`` says which set the headline is (``"final_members"`` only when the archive is empty)
-    and ``front_returns`` whether its returns are true teacher returns or learned ones (human teachers).
+    and ``front_returns`` whether its returns are true teacher returns or learned ones (human teachers). With a
+    ``native_ref_point`` in the config, ``native_hypervolume`` (and ``final_members``' own) is the hypervolume of the
+    native vector returns (``native_front``) at that point, next to the teacher-utility ``hypervolume``.
 
     :param run: the run (a :class:`~sb3_lemur.lemur.LEMUR`)
     :param alignment: its reward-alignment metrics, or None
@@ -393,6 +411,9 @@ def run_results(run: Any, alignment: dict[str, Any] | None, extra: dict[str, Any
     final = final_members_front(population) if population is not None else {}
     archive = run.replay_archive() if population is not None else {}
     headline = archive if archive else final
+    native_ref_point = run.config.native_ref_point
+    if final:
+        final["native_hypervolume"] = native_hypervolume(final, native_ref_point)
     return without_nan({
         "env": run.env_id,
         "algo": run.algo,
@@ -407,8 +428,12 @@ def run_results(run: Any, alignment: dict[str, Any] | None, extra: dict[str, Any
         **{key: headline.get(key) for key in FRONT_KEYS},
         "ref_point": None if population is None or population.ref_point is None else population.ref_point.tolist(),
         "weights": headline.get("weights"),
+        "native_front": headline.get("native_front"),
+        "native_ref_point": native_ref_point,
+        "native_hypervolume": native_hypervolume(headline, native_ref_point),
         "reward_alignment": None if alignment is None else {k: alignment[k] for k in ALIGNMENT_KEYS},
         "success_rate": final.get("success_rate"),
+        "policy_set_success_rate": archive.get("success_rate") if archive else None,
         "final_members": final or None,
         "archive": None if not archive else {
             key: archive[key] for key in ("learned_front", "steps", "members", "episodes", "replay_seconds")
@@ -433,6 +458,7 @@ __all__ = [
     "final_members_front",
     "front_alignment",
     "load_rng",
+    "native_hypervolume",
     "next_run_dir",
     "restore_checkpoint",
     "run_results",

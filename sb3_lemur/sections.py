@@ -32,7 +32,10 @@ class ConfigError(ValueError):
 # Range of every number in the config, by dotted key (fnmatch patterns, first match wins); types come from the
 # sections' annotations. Lists of numbers (net_arch, hidden_sizes) follow their key's rule element by element.
 # Keys checked by their own section (with its own message) or free of any range (their types are still checked).
-_FREE_KEYS = ("ref_point", "teachers.weights", "teachers.schedule", "fpbrl.ggf_weights", "fpbrl.return_decay", "env_kwargs")
+_FREE_KEYS = (
+    "ref_point", "native_ref_point", "teachers.weights", "teachers.schedule", "fpbrl.ggf_weights", "fpbrl.return_decay",
+    "env_kwargs",
+)  # fmt: skip
 _RANGES: tuple[tuple[str, str], ...] = (
     ("*gamma", "(0, 1]"), ("*tau", "(0, 1]"), ("*gae_lambda", "(0, 1]"), ("*[._]eps", "[0, 1]"), ("*exploration_*", "[0, 1]"),
     ("explorer_steps", ">= 0"), ("total_queries", ">= 0"), ("checkpoint_freq", ">= 0"), ("*learning_starts", ">= 0"),

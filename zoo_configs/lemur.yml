@@ -83,6 +83,9 @@ mo-lunar-lander-v3:
     - {name: A, weights: [0.6, 0.3, 0.05, 0.05]}
     - {name: B, weights: [0.6, 0.05, 0.3, 0.05]}
   ref_point: [-190.0, -100.0]       # the rule (docs/guide/environments.md): random policy, 20 episodes: mean -82.8 / -73.1, std 48.9 / 9.1
+  # The MORL-Generalization benchmark's point for this env (its scripts/lunarlander/*.sh, --ref-point), in the native
+  # objectives [landing, shaping, main, side]: the point the paper names; results.json scores native returns there too.
+  native_ref_point: [-101.0, -1001.0, -101.0, -101.0]
 
 mo-metaworld-drawer-close-v3:
   <<: *default

@@ -200,8 +200,10 @@ class FrontReporter:
         :param episodes: episodes per policy (default: ``eval_episodes``)
         :return: ``front`` (one row per entry: true teacher returns, or learned returns), ``front_returns``
             (``"true"`` or ``"learned"``), ``front_discounted``, ``learned_front`` (undiscounted learned returns),
-            ``weights``, ``steps``, ``members``, ``episodes``, ``replay_seconds`` and the front metrics (hypervolume
-            only for true returns: the reference point is in teacher-utility units); empty without an archive
+            ``native_front`` (undiscounted native vector returns, for reporting), ``weights``, ``steps``, ``members``,
+            ``episodes``, ``success_rate`` (mean over the policies; None where the env reports no success),
+            ``replay_seconds`` and the front metrics (hypervolume only for true returns: the reference point is in
+            teacher-utility units); empty without an archive
         """
         if len(self.archive) == 0:
             return {}
@@ -245,6 +247,7 @@ class FrontReporter:
             "front_returns": "true" if true else "learned",
             "front_discounted": discounted.tolist(),
             "learned_front": learned.tolist(),
+            "native_front": [replay.native_return.tolist() for replay in replays],
             "weights": [np.asarray(entry.weight).tolist() for entry in self.archive.entries],
             "steps": [int(entry.step) for entry in self.archive.entries],
             "members": [int(entry.member) for entry in self.archive.entries],
@@ -253,6 +256,8 @@ class FrontReporter:
         out.update(front_metrics(front, self.ref_point if true else None))
         if true and self.ref_point is not None:
             out["hypervolume_discounted"] = front_metrics(discounted, self.ref_point)["hypervolume"]
+        rates = [replay.success_rate for replay in replays if replay.success_rate is not None]
+        out["success_rate"] = float(np.mean(rates)) if rates else None
         out["replay_seconds"] = time.perf_counter() - start
         self.archive_replay = (key, out)
         return out
@@ -281,6 +286,7 @@ class FrontReporter:
         if not self.evaluations:
             return out
         out["learned_front"] = self.learned_front().tolist()
+        out["native_front"] = [e.native_return.tolist() for e in self.evaluations]  # reporting only, as the front
         if self.teacher_weights is not None:
             front = np.stack([e.teacher_return for e in self.evaluations])  # type: ignore[misc]
             discounted = np.stack([e.teacher_discounted for e in self.evaluations])  # type: ignore[misc]

@@ -1,0 +1,94 @@
+"""Success rates (MO-LunarLander's landing, Meta-World's task success) and the native-objective hypervolume at the
+config's ``native_ref_point``, from the env wrapper to results.json and the report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gymnasium.envs.box2d.lunar_lander import heuristic
+
+from sb3_lemur.config import ConfigError, load_zoo_config
+from sb3_lemur.env_util import make_mo_env
+from sb3_lemur.lemur import LEMUR
+from sb3_lemur.metrics.front import hypervolume
+from sb3_lemur.morld.evaluation import play_episodes
+from sb3_lemur.report import find_runs, render
+from sb3_lemur.train import main as train_main
+
+LUNAR = "mo-lunar-lander-v3"
+DRAWER = "mo-metaworld-drawer-close-v3"
+# A few hundred env steps on the paper's MO-LunarLander block: discrete SAC members, the shipped reference points.
+TINY_LUNAR = ["n_timesteps:200", "explorer_steps:200", "explorer.learning_starts:100", "population.exchange_every:100",
+              "population.pop_size:2", "queries_per_session:10", "total_queries:20", "feedback_interval:100",
+              "segment_length:10", "eval_episodes:2", "population.archive_episodes:1", "checkpoint_freq:0",
+              "member.batch_size:64", "reward_model.epochs_first:5", "reward_model.epochs_update:2"]  # fmt: skip
+
+
+def test_lunar_lander_flags_a_landing_and_a_crash() -> None:
+    env = make_mo_env(LUNAR)
+    env.action_space.seed(0)
+    landed = play_episodes(lambda obs: heuristic(env.unwrapped, obs), env, 2, seed=0)  # Gymnasium's scripted lander
+    assert [episode.success for episode in landed] == [True, True]
+    assert all(episode.native_rewards[-1, 0] == 100.0 for episode in landed)
+    engine_off = play_episodes(lambda obs: 0, env, 2, seed=0)  # falls and crashes
+    assert [episode.success for episode in engine_off] == [False, False]
+    assert all(episode.native_rewards[-1, 0] == -100.0 for episode in engine_off)
+    obs, _ = env.reset(seed=0)
+    _, reward, terminated, _, info = env.step(0)
+    assert not terminated and info["success"] is False and info["crashed"] is False and reward.shape == (4,)
+    env.close()
+
+
+def test_metaworld_success_is_metaworlds_own() -> None:
+    from metaworld.policies import SawyerDrawerCloseV3Policy
+
+    env = make_mo_env(DRAWER)
+    expert = SawyerDrawerCloseV3Policy()
+    closed = play_episodes(lambda obs: expert.get_action(obs), env, 1, seed=0)
+    still = play_episodes(lambda obs: np.zeros(4, dtype=np.float32), env, 1, seed=0)  # the drawer stays open
+    assert closed[0].success is True and still[0].success is False
+    env.close()
+
+
+def test_native_ref_point_of_the_wrong_length_is_refused_before_any_step(tmp_path: Path) -> None:
+    config = load_zoo_config("lemur", LUNAR, overrides=["native_ref_point:[-101.0, -1001.0]"])
+    with pytest.raises(ConfigError, match="native_ref_point has 2 entries but mo-lunar-lander-v3 has 4 native"):
+        LEMUR(LUNAR, config, run_dir=tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("algo", ["lemur", "oracle"])
+def test_lunar_lander_results_carry_the_landing_rate_and_the_benchmarks_hypervolume(
+    tmp_path: Path, algo: str, one_torch_thread
+) -> None:
+    train_main(["--algo", algo, "--env", LUNAR, "-f", str(tmp_path), "--verbose", "0", "--no-plots", "-params", *TINY_LUNAR])
+    (results_file,) = tmp_path.glob(f"{algo}/{LUNAR}_1/results.json")
+    results = json.loads(results_file.read_text())
+    assert results["native_ref_point"] == [-101.0, -1001.0, -101.0, -101.0]  # MORL-Generalization's, from the zoo
+    assert results["ref_point"] == [-190.0, -100.0]  # the project's rule, in teacher utilities
+    for section in (results, results["final_members"]):
+        native = np.asarray(section["native_front"])
+        assert native.shape == (len(section["front"]), 4)
+        # The teacher front is the teachers' weights applied to the native returns: the two fronts are one set.
+        weights = np.array([[0.6, 0.3, 0.05, 0.05], [0.6, 0.05, 0.3, 0.05]])
+        np.testing.assert_allclose(native @ weights.T, section["front"], rtol=1e-4, atol=1e-3)
+        expected = hypervolume(native, np.asarray(results["native_ref_point"]))
+        assert section["native_hypervolume"] == pytest.approx(expected)
+    for rate in (results["success_rate"], results["final_members"]["success_rate"], results["policy_set_success_rate"]):
+        assert rate is not None and 0.0 <= rate <= 1.0  # the landing flag reached the evaluation
+    markdown = render(find_runs(tmp_path), tmp_path)
+    assert "native HV" in markdown and "success rate" in markdown and "[-101.0, -1001.0, -101.0, -101.0]" in markdown
+
+
+def test_envs_without_a_native_point_or_success_keep_those_figures_null(tmp_path: Path, one_torch_thread) -> None:
+    train_main(["--algo", "oracle", "--env", "mo-two-goal-point-v0", "-f", str(tmp_path), "--verbose", "0", "--no-plots",
+                "-params", *TINY_LUNAR])
+    (results_file,) = tmp_path.glob("oracle/mo-two-goal-point-v0_1/results.json")
+    results = json.loads(results_file.read_text())
+    assert results["native_ref_point"] is None and results["native_hypervolume"] is None
+    assert results["success_rate"] is None and results["policy_set_success_rate"] is None
+    assert len(results["native_front"][0]) == 2
+    assert "native HV" not in render(find_runs(tmp_path), tmp_path)
