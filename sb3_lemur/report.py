@@ -287,7 +287,29 @@ def optional_columns(groups: dict[tuple[str, str], list[plot.Run]]) -> list[Colu
     for header, figure in OPTIONAL_FIGURES:
         if any(_number(figure(run.results or {})) is not None for run in runs):
             columns.append((header, _figure_cell(figure)))
+            if header.endswith("native HV"):
+                columns.append((f"{header} / Oracle", _figure_ratio_cell(groups, figure)))
     return columns
+
+
+def _mean_figure(runs: Sequence[plot.Run], figure: Callable[[dict[str, Any]], Any]) -> float | None:
+    values = [v for v in (_number(figure(run.results or {})) for run in runs) if v is not None]
+    return float(np.mean(values)) if values else None
+
+
+def _figure_ratio_cell(
+    groups: dict[tuple[str, str], list[plot.Run]], figure: Callable[[dict[str, Any]], Any]
+) -> Callable[[list[plot.Run]], str]:
+    """A group's mean of ``figure`` over the mean of the Oracle's runs on the same env (``-`` as in HV / Oracle)."""
+    oracle = {env: _mean_figure(runs, figure) for (env, _), runs in groups.items() if _is_oracle(runs)}
+
+    def cell(runs: list[plot.Run]) -> str:
+        reference, mean = oracle.get(runs[0].env), _mean_figure(runs, figure)
+        if _is_oracle(runs) or reference is None or mean is None or reference <= 0:
+            return "-"
+        return f"{mean / reference:.2f}"
+
+    return cell
 
 
 def native_ref_points(runs: Sequence[plot.Run]) -> dict[str, list[float]]:

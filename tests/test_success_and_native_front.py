@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch as th
 from gymnasium.envs.box2d.lunar_lander import heuristic
 
 from sb3_lemur.config import ConfigError, load_zoo_config
@@ -60,12 +61,24 @@ def test_native_ref_point_of_the_wrong_length_is_refused_before_any_step(tmp_pat
     assert not (tmp_path / "run").exists()
 
 
+@pytest.fixture(scope="module")
+def lunar_runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """LEMUR and the Oracle on MO-LunarLander at a few hundred steps, in one log tree."""
+    log_dir = tmp_path_factory.mktemp("lunar")
+    previous = th.get_num_threads()
+    th.set_num_threads(1)
+    try:
+        for algo in ("lemur", "oracle"):
+            train_main(["--algo", algo, "--env", LUNAR, "-f", str(log_dir), "--verbose", "0", "--no-plots", "-params",
+                        *TINY_LUNAR])  # fmt: skip
+    finally:
+        th.set_num_threads(previous)
+    return log_dir
+
+
 @pytest.mark.parametrize("algo", ["lemur", "oracle"])
-def test_lunar_lander_results_carry_the_landing_rate_and_the_benchmarks_hypervolume(
-    tmp_path: Path, algo: str, one_torch_thread
-) -> None:
-    train_main(["--algo", algo, "--env", LUNAR, "-f", str(tmp_path), "--verbose", "0", "--no-plots", "-params", *TINY_LUNAR])
-    (results_file,) = tmp_path.glob(f"{algo}/{LUNAR}_1/results.json")
+def test_lunar_lander_results_carry_the_landing_rate_and_the_benchmarks_hypervolume(lunar_runs: Path, algo: str) -> None:
+    (results_file,) = lunar_runs.glob(f"{algo}/{LUNAR}_1/results.json")
     results = json.loads(results_file.read_text())
     assert results["native_ref_point"] == [-101.0, -1001.0, -101.0, -101.0]  # MORL-Generalization's, from the zoo
     assert results["ref_point"] == [-190.0, -100.0]  # the project's rule, in teacher utilities
@@ -79,13 +92,21 @@ def test_lunar_lander_results_carry_the_landing_rate_and_the_benchmarks_hypervol
         assert section["native_hypervolume"] == pytest.approx(expected)
     for rate in (results["success_rate"], results["final_members"]["success_rate"], results["policy_set_success_rate"]):
         assert rate is not None and 0.0 <= rate <= 1.0  # the landing flag reached the evaluation
-    markdown = render(find_runs(tmp_path), tmp_path)
-    assert "native HV" in markdown and "success rate" in markdown and "[-101.0, -1001.0, -101.0, -101.0]" in markdown
+
+
+def test_the_report_sets_native_hypervolumes_against_the_oracles(lunar_runs: Path) -> None:
+    runs = find_runs(lunar_runs)
+    markdown = render(runs, lunar_runs)
+    assert "success rate" in markdown and "[-101.0, -1001.0, -101.0, -101.0]" in markdown
+    native = {run.algo: run.results["final_members"]["native_hypervolume"] for run in runs}
+    native_section = markdown.split("## Native objectives", 1)[1]
+    row = next(line for line in native_section.splitlines() if line.startswith(f"| {LUNAR} | lemur |"))
+    assert f"| {native['lemur'] / native['oracle']:.2f} |" in row  # final members' native HV / the Oracle's
 
 
 def test_envs_without_a_native_point_or_success_keep_those_figures_null(tmp_path: Path, one_torch_thread) -> None:
     train_main(["--algo", "oracle", "--env", "mo-two-goal-point-v0", "-f", str(tmp_path), "--verbose", "0", "--no-plots",
-                "-params", *TINY_LUNAR])
+                "-params", *TINY_LUNAR])  # fmt: skip
     (results_file,) = tmp_path.glob("oracle/mo-two-goal-point-v0_1/results.json")
     results = json.loads(results_file.read_text())
     assert results["native_ref_point"] is None and results["native_hypervolume"] is None
