@@ -6,9 +6,11 @@ is the time from the previous answer (or, for the first, from the session's star
 Segments are random-action MO-HalfCheetah segments of 50 steps (the env's ``segment_length``).
 
 Prints one JSON object on its last line: the first clip's wait, the median and max wait of the later queries, and the
-median seconds to draw one query (two clips).
+median seconds to draw one query (two clips). With ``--compare``, the same session is run first with the renderer's
+slow settings (MuJoCo's shadows and floor reflections drawn, ffmpeg's own choice of encoder threads) for
+``--compare-queries`` queries, then with the chosen settings, and the ratios of their draw times are reported.
 
-    MUJOCO_GL=osmesa python bench/labelling_clips.py --queries 6 --think 5
+    MUJOCO_GL=osmesa python bench/labelling_clips.py --queries 6 --think 5 [--compare --compare-queries 2]
 """
 
 from __future__ import annotations
@@ -48,19 +50,13 @@ def random_segments(env_id: str, n: int, length: int, seed: int) -> SegmentBatch
     )
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env", default="mo-halfcheetah-v5")
-    parser.add_argument("--queries", type=int, default=6)
-    parser.add_argument("--length", type=int, default=50)
-    parser.add_argument("--think", type=float, default=5.0, help="seconds the labeller watches before answering")
-    parser.add_argument("--render-ahead", type=int, default=8)
-    parser.add_argument("--frame-size", type=int, default=256)
-    parser.add_argument("--in-process", action="store_true", help="draw in a thread of this process instead")
-    args = parser.parse_args()
+SLOW_SETTINGS = {"shadows": True, "reflections": True, "encoder_threads": 0}
 
-    first = random_segments(args.env, args.queries, args.length, seed=0)
-    second = random_segments(args.env, args.queries, args.length, seed=1)
+
+def session(args: argparse.Namespace, queries: int, settings: dict) -> dict:
+    """One labelling session of ``queries`` queries with the renderer's ``settings``: the waits and draw times."""
+    first = random_segments(args.env, queries, args.length, seed=0)
+    second = random_segments(args.env, queries, args.length, seed=1)
     with tempfile.TemporaryDirectory() as folder:
         teacher = HumanTeacher("person", min_view_s=0.0)
         obs_dim, action_dim = first.observations.shape[-1], first.actions.shape[-1]
@@ -68,14 +64,14 @@ def main() -> None:
         teacher.enqueue(first, second, step=0)
         renderer = ClipRenderer(
             EnvMaker(args.env), fps=15, frame_size=args.frame_size, render_ahead=args.render_ahead,
-            in_process=args.in_process,
+            in_process=args.in_process, frame_stride=args.frame_stride, **settings,
         )  # fmt: skip
         renderer.watch(teacher)
         waits = []
         start = time.perf_counter()
         renderer.start()
         try:
-            for _ in range(args.queries):
+            for _ in range(queries):
                 query = teacher.next_query()
                 while renderer.status(teacher, query) != "ready":
                     if renderer.status(teacher, query) == "failed":
@@ -88,23 +84,52 @@ def main() -> None:
         finally:
             renderer.stop()
     later = waits[1:] or [0.0]
-    print(
-        json.dumps(
-            {
-                "env": args.env,
-                "queries": args.queries,
-                "segment_length": args.length,
-                "think_s": args.think,
-                "frame_size": args.frame_size,
-                "render_ahead": args.render_ahead,
-                "renderer": "thread" if args.in_process else "process",
-                "first_wait_s": round(waits[0], 2),
-                "median_wait_s": round(float(np.median(later)), 2),
-                "max_wait_s": round(float(np.max(later)), 2),
-                "median_query_render_s": round(float(np.median(renderer.render_seconds)), 2),
-            }
-        )  # fmt: skip
-    )
+    return {
+        "queries": queries,
+        "settings": {"shadows": False, "reflections": False, "encoder_threads": 1, **settings},
+        "first_wait_s": round(waits[0], 2),
+        "median_wait_s": round(float(np.median(later)), 2),
+        "max_wait_s": round(float(np.max(later)), 2),
+        "median_query_render_s": round(float(np.median(renderer.render_seconds)), 2),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="mo-halfcheetah-v5")
+    parser.add_argument("--queries", type=int, default=6)
+    parser.add_argument("--length", type=int, default=50)
+    parser.add_argument("--think", type=float, default=5.0, help="seconds the labeller watches before answering")
+    parser.add_argument("--render-ahead", type=int, default=8)
+    parser.add_argument("--frame-size", type=int, default=256)
+    parser.add_argument("--frame-stride", type=int, default=1, help="draw every k-th step (human.frame_stride)")
+    parser.add_argument("--shadows", action="store_true", help="draw MuJoCo's shadows (human.shadows)")
+    parser.add_argument("--reflections", action="store_true", help="draw MuJoCo's reflections (human.reflections)")
+    parser.add_argument("--in-process", action="store_true", help="draw in a thread of this process instead")
+    parser.add_argument("--compare", action="store_true", help="run the slow settings first, in the same call")
+    parser.add_argument("--compare-queries", type=int, default=2, help="queries of the slow-settings session")
+    args = parser.parse_args()
+
+    chosen = {"shadows": args.shadows, "reflections": args.reflections}
+    result = {
+        "env": args.env,
+        "segment_length": args.length,
+        "think_s": args.think,
+        "frame_size": args.frame_size,
+        "frame_stride": args.frame_stride,
+        "render_ahead": args.render_ahead,
+        "renderer": "thread" if args.in_process else "process",
+    }
+    if args.compare:
+        slow = session(args, args.compare_queries, SLOW_SETTINGS)
+        print(f"slow settings: {json.dumps(slow)}", flush=True)
+    now = session(args, args.queries, chosen)
+    result.update(now)
+    if args.compare:
+        result["slow_settings"] = slow
+        result["render_speedup"] = round(slow["median_query_render_s"] / max(now["median_query_render_s"], 1e-9), 1)
+        result["first_wait_speedup"] = round(slow["first_wait_s"] / max(now["first_wait_s"], 1e-9), 1)
+    print(json.dumps(result))
 
 
 if __name__ == "__main__":

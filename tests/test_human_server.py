@@ -564,6 +564,52 @@ def test_a_cheetah_clip_follows_the_body_as_it_runs_over_the_floor(monkeypatch):
     env.close()
 
 
+def offscreen_gl(monkeypatch) -> None:
+    if not os.environ.get("MUJOCO_GL"):
+        if ctypes.util.find_library("OSMesa") is None:
+            pytest.skip("needs off-screen GL: MUJOCO_GL=egl, or Debian's libosmesa6")
+        monkeypatch.setenv("MUJOCO_GL", "osmesa")
+
+
+def test_cheetah_frames_are_drawn_at_clip_size_without_shadows_and_still_show_the_body_on_the_floor(monkeypatch):
+    offscreen_gl(monkeypatch)
+    renderer = ClipRenderer(lambda: make_mo_env("mo-halfcheetah-v5", render_mode="rgb_array"), frame_size=64)
+    env = renderer.new_env()
+    model = env.unwrapped.model
+    assert not model.light_castshadow.any() and not model.mat_reflectance.any()  # the costly passes are off
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (64, 64, 3)  # drawn at the clip's size, not the env's 480 x 480
+    brown = (frame[..., 0].astype(int) - frame[..., 2] > 40).sum()
+    floor = frame[40:]  # the checkered floor below the body: light and dark squares
+    assert brown > 20 and (floor.mean(-1) > 150).sum() > 50 and (floor.mean(-1) < 60).sum() > 50
+    env.close()
+    shaded = ClipRenderer(renderer.make_env, frame_size=64, shadows=True, reflections=True).new_env()
+    assert shaded.unwrapped.model.light_castshadow.any() and shaded.unwrapped.model.mat_reflectance.any()
+    shaded.close()
+
+
+def test_a_frame_stride_draws_every_kth_step_and_the_body_still_moves_by_every_step(monkeypatch):
+    offscreen_gl(monkeypatch)
+    live = make_mo_env("mo-halfcheetah-v5")
+    observation, _ = live.reset(seed=1)
+    observations = []
+    for _ in range(6):
+        observation, *_ = live.step(np.ones(6, np.float32))
+        observations.append(observation)
+    observations = np.array(observations)
+    observations[:, 8] = 5.0  # the root's x velocity
+    renderer = ClipRenderer(lambda: make_mo_env("mo-halfcheetah-v5", render_mode="rgb_array"), fps=15, frame_size=64, frame_stride=2)
+    env = renderer.new_env()
+    env.reset(seed=0)
+    frames = renderer.render_segment(env, observations, None)
+    assert len(frames) == 3 and renderer.clip_fps == 7.5  # steps 1, 3, 5, played so that the clip lasts 6 steps
+    assert env.unwrapped.data.qpos[0] == pytest.approx(6 * 5.0 * env.unwrapped.dt)
+    env.close()
+    with pytest.raises(ValueError, match="frame_stride"):
+        ClipRenderer(lambda: None, frame_stride=0)
+
+
 def test_only_the_next_queries_are_drawn_ahead_and_a_renderer_process_draws_them(tmp_path):
     from sb3_lemur.human.clips import EnvMaker
 

@@ -35,6 +35,12 @@ def test_config_accepts_human_teachers_and_rejects_bad_entries():
         load_zoo_config("lemur", ENV, overrides=["teachers:human", "human.refit_labels:0"])
     with pytest.raises(ConfigError, match="frame_size"):
         load_zoo_config("lemur", ENV, overrides=["teachers:human", "human.frame_size:100"])
+    with pytest.raises(ConfigError, match="frame_stride"):
+        load_zoo_config("lemur", ENV, overrides=["teachers:human", "human.frame_stride:0"])
+    with pytest.raises(ConfigError, match="shadows"):
+        load_zoo_config("lemur", ENV, overrides=["teachers:human", "human.shadows:maybe"])
+    drawn = load_zoo_config("lemur", ENV, overrides=["teachers:human", "human.frame_stride:2", "human.shadows:true"])
+    assert (drawn.human.frame_stride, drawn.human.shadows, drawn.human.reflections) == (2, True, False)
 
 
 def test_human_teachers_need_the_lemur_algo(tmp_path):

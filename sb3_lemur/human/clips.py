@@ -86,6 +86,34 @@ def use_tracking_camera(env: Any) -> bool:
     return True
 
 
+def set_mujoco_view(env: Any, frame_size: int, shadows: bool = False, reflections: bool = False) -> bool:
+    """Draw a MuJoCo env at the clip's size, with or without shadows and floor reflections.
+
+    Mesa's software GL (``MUJOCO_GL=osmesa``, a machine without a GPU) spends most of a frame on the shadow map; without
+    shadows and reflections the body, the tracking camera and the checkered floor (what shows speed) are all still
+    drawn. Frames are drawn at ``frame_size`` instead of the env's default size and then shrunk.
+
+    :param env: a MuJoCo env made with ``render_mode="rgb_array"``, before its first ``render()``
+    :param frame_size: the clip's height and width in pixels
+    :param shadows: keep the lights' shadows
+    :param reflections: keep the floor's reflections
+    :return: whether the env is a MuJoCo env (others are left alone)
+    """
+    unwrapped = getattr(env, "unwrapped", env)
+    renderer = getattr(unwrapped, "mujoco_renderer", None)
+    model = getattr(unwrapped, "model", None)
+    if renderer is None or model is None or not hasattr(model, "light_castshadow"):
+        return False
+    no_viewer_yet = not getattr(renderer, "_viewers", None)
+    if no_viewer_yet and frame_size <= min(model.vis.global_.offwidth, model.vis.global_.offheight):
+        renderer.width = renderer.height = int(frame_size)  # the off-screen viewer is made at the first render()
+    if not shadows:
+        model.light_castshadow[:] = 0
+    if not reflections:
+        model.mat_reflectance[:] = 0.0
+    return True
+
+
 def _register_defaults() -> None:
     from sb3_lemur.envs.two_goal_point import TwoGoalPointEnv
 
@@ -116,6 +144,8 @@ def state_setter_for(env: Any) -> StateSetter:
 def _fit(frame: np.ndarray, size: int) -> np.ndarray:
     from PIL import Image
 
+    if frame.shape[:2] == (size, size) and frame.shape[-1] == 3:
+        return np.ascontiguousarray(frame, dtype=np.uint8)
     image = Image.fromarray(np.ascontiguousarray(frame[..., :3], dtype=np.uint8))
     resample = Image.Resampling.NEAREST if max(image.size) < size else Image.Resampling.BILINEAR
     return np.asarray(image.resize((size, size), resample))
@@ -133,12 +163,15 @@ def episode_over_card(size: int) -> np.ndarray:
     return np.asarray(image)
 
 
-def encode_clip(frames: list[np.ndarray], path: Path, fps: int) -> None:
+def encode_clip(frames: list[np.ndarray], path: Path, fps: int, threads: int = 1) -> None:
     """Write frames as a WebM (VP8) clip, atomically (a temporary file, then renamed).
 
     :param frames: (h, w, 3) uint8 frames, h and w multiples of 16
     :param path: the ``.webm`` file
     :param fps: frames per second
+    :param threads: encoder threads; 1, since a clip of a few dozen small frames gains nothing from more, and on a
+        machine whose cores are busy with training libvpx's worker threads make encoding about ten times slower;
+        0 lets ffmpeg choose
     """
     import imageio_ffmpeg
 
@@ -146,7 +179,8 @@ def encode_clip(frames: list[np.ndarray], path: Path, fps: int) -> None:
     tmp = path.with_name(path.stem + ".tmp" + CLIP_SUFFIX)
     writer = imageio_ffmpeg.write_frames(
         str(tmp), (width, height), fps=fps, codec="libvpx", pix_fmt_out="yuv420p", quality=None, macro_block_size=16,
-        output_params=["-b:v", "800k", "-auto-alt-ref", "0", "-deadline", "realtime"], ffmpeg_log_level="error",
+        output_params=["-b:v", "800k", "-auto-alt-ref", "0", "-deadline", "realtime", "-threads", str(int(threads))],
+        ffmpeg_log_level="error",
     )  # fmt: skip
     writer.send(None)
     for frame in frames:
@@ -177,18 +211,23 @@ def _draw_query(renderer: ClipRenderer, env: Any, job: tuple[list[Path], list[np
     env.reset(seed=0)
     paths[0].parent.mkdir(parents=True, exist_ok=True)
     for path, obs, mask in zip(paths, observations, masks):
-        encode_clip(renderer.render_segment(env, obs, mask), path, renderer.fps)
+        encode_clip(renderer.render_segment(env, obs, mask), path, renderer.clip_fps, renderer.encoder_threads)
 
 
-def _render_process(make_env: Callable[[], Any], fps: int, frame_size: int, jobs: Any, results: Any) -> None:
-    """A renderer process: draws the queries it is sent, one at a time, and answers each with its error or None."""
-    renderer = ClipRenderer(make_env, fps, frame_size)
+def _render_process(renderer: ClipRenderer, jobs: Any, results: Any) -> None:
+    """A renderer process: draws the queries it is sent, one at a time, and answers each with its error or None.
+
+    :param renderer: a copy of the run's renderer (its settings; its queues and thread stay in the training process)
+    """
     env = None
+    try:  # made before the first query arrives, so that its GL context is not part of the labeller's first wait
+        env = renderer.new_env()
+    except Exception:  # noqa: BLE001 - made again, and its error reported, with the first query
+        env = None
     while (job := jobs.get()) is not None:
         try:
             if env is None:
-                env = make_env()
-                use_tracking_camera(env)
+                env = renderer.new_env()
             _draw_query(renderer, env, job)
             results.put(None)
         except Exception as error:  # noqa: BLE001 - reported on the page
@@ -210,17 +249,29 @@ class ClipRenderer:
     :param frame_size: clip height and width in pixels (a multiple of 16)
     :param render_ahead: queries per teacher drawn ahead of the labeller
     :param in_process: draw in a thread of this process (True) or in a separate process (False)
+    :param shadows: draw MuJoCo's shadows (off by default: on software GL they cost most of each frame)
+    :param reflections: draw MuJoCo's floor reflections (off by default)
+    :param frame_stride: draw every ``frame_stride``-th step of a segment (1: every step); the clip's frame rate is
+        divided by it, so that a clip lasts as long as its segment would at ``fps``
+    :param encoder_threads: threads of the VP8 encoder (see :func:`encode_clip`)
     """
 
     def __init__(
         self, make_env: Callable[[], Any], fps: int = 15, frame_size: int = 256, render_ahead: int = 8,
-        in_process: bool = True,
+        in_process: bool = True, shadows: bool = False, reflections: bool = False, frame_stride: int = 1,
+        encoder_threads: int = 1,
     ):  # fmt: skip
+        if int(frame_stride) < 1:
+            raise ValueError(f"frame_stride must be a positive integer (1 draws every step), got {frame_stride!r}")
         self.make_env = make_env
         self.fps = fps
         self.frame_size = frame_size
         self.render_ahead = int(render_ahead)
         self.in_process = in_process
+        self.shadows = bool(shadows)
+        self.reflections = bool(reflections)
+        self.frame_stride = int(frame_stride)
+        self.encoder_threads = int(encoder_threads)
         self._teachers: list[HumanTeacher] = []
         self._urgent: collections.deque[tuple[HumanTeacher, Query]] = collections.deque()
         self._state: dict[tuple[str, int], str] = {}
@@ -232,6 +283,26 @@ class ClipRenderer:
         self._jobs: Any = None
         self._results: Any = None
         self.render_seconds: list[float] = []  # wall time of each query drawn
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The settings only (what a renderer process needs): queues, locks, threads and teachers stay here."""
+        keep = ("make_env", "fps", "frame_size", "shadows", "reflections", "frame_stride", "encoder_threads")
+        return {key: getattr(self, key) for key in keep}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state.pop("make_env"), **state)  # type: ignore[misc]
+
+    def new_env(self) -> Any:
+        """An env to draw with: made by ``make_env``, looking through its tracking camera, at the clip's size."""
+        env = self.make_env()
+        set_mujoco_view(env, self.frame_size, self.shadows, self.reflections)
+        use_tracking_camera(env)
+        return env
+
+    @property
+    def clip_fps(self) -> float:
+        """The frame rate clips are encoded at: ``fps`` divided by the frame stride."""
+        return self.fps / self.frame_stride
 
     @staticmethod
     def clip_dir(teacher: HumanTeacher) -> Path:
@@ -312,7 +383,7 @@ class ClipRenderer:
         context = multiprocessing.get_context("spawn")  # a fresh process: no copy of training's threads or GL state
         self._jobs, self._results = context.Queue(maxsize=1), context.Queue(maxsize=1)
         self._process = context.Process(
-            target=_render_process, args=(self.make_env, self.fps, self.frame_size, self._jobs, self._results),
+            target=_render_process, args=(self, self._jobs, self._results),
             name="lemur-clip-renderer", daemon=True,
         )  # fmt: skip
         self._process.start()
@@ -368,13 +439,18 @@ class ClipRenderer:
         card = None
         frames = []
         for t, observation in enumerate(observations):
+            drawn = t % self.frame_stride == self.frame_stride - 1 or t == len(observations) - 1
             if mask is not None and mask[t]:
                 card = episode_over_card(self.frame_size) if card is None else card
-                frames.append(card)
+                if drawn:
+                    frames.append(card)
                 continue
-            setter(unwrapped, observation)
+            setter(unwrapped, observation)  # every step, drawn or not: x integrates each step's velocity
             if moves:
                 x += float(unwrapped.data.qvel[0]) * float(unwrapped.dt)
+            if not drawn:
+                continue
+            if moves:
                 qpos = np.array(unwrapped.data.qpos, dtype=np.float64)
                 qpos[0] = x
                 unwrapped.set_state(qpos, np.array(unwrapped.data.qvel, dtype=np.float64))
@@ -403,8 +479,7 @@ class ClipRenderer:
                 )
                 if self.in_process:
                     if env is None:
-                        env = self.make_env()
-                        use_tracking_camera(env)
+                        env = self.new_env()
                     _draw_query(self, env, job)
                 else:
                     self._draw_remote(job)

@@ -87,7 +87,8 @@ def serve_labelling(
     candidates = [wanted] if wanted else ([saved["port"]] if saved.get("port") else []) + [0]
     renderer = ClipRenderer(
         EnvMaker(env_id, env_kwargs), settings.fps, settings.frame_size, settings.render_ahead,
-        in_process=not settings.render_process,
+        in_process=not settings.render_process, shadows=settings.shadows, reflections=settings.reflections,
+        frame_stride=settings.frame_stride,
     )  # fmt: skip
     bind = settings.host if host is None else host
     task = task_for(env_id, settings)

@@ -26,6 +26,11 @@ class HumanConfig:
         training down, or in a thread of the training process
     :param fps: frames per second of the rendered clips
     :param frame_size: height and width in pixels of the rendered clips (a multiple of 16)
+    :param frame_stride: draw every ``frame_stride``-th step of a segment (1: every step; the clip plays at
+        ``fps / frame_stride`` so that it lasts as long as the segment)
+    :param shadows: draw MuJoCo's shadows (off: on a machine without a GPU they cost most of each frame; the body, the
+        tracking camera and the floor are drawn either way)
+    :param reflections: draw MuJoCo's floor reflections
     """
 
     host: str = "127.0.0.1"
@@ -40,6 +45,9 @@ class HumanConfig:
     render_process: bool = True
     fps: int = 15
     frame_size: int = 256
+    frame_stride: int = 1
+    shadows: bool = False
+    reflections: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.port, int) or not 0 <= self.port <= 65535:
@@ -63,3 +71,8 @@ class HumanConfig:
             raise ValueError(f"fps must be a positive integer, got {self.fps!r}")
         if not isinstance(self.frame_size, int) or self.frame_size < 16 or self.frame_size % 16:
             raise ValueError(f"frame_size must be a multiple of 16 pixels (>= 16), got {self.frame_size!r}")
+        if isinstance(self.frame_stride, bool) or not isinstance(self.frame_stride, int) or self.frame_stride < 1:
+            raise ValueError(f"frame_stride must be a positive integer (1 draws every step), got {self.frame_stride!r}")
+        for key in ("shadows", "reflections"):
+            if not isinstance(getattr(self, key), bool):
+                raise ValueError(f"{key} must be true or false, got {getattr(self, key)!r}")
