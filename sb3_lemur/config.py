@@ -51,6 +51,8 @@ class TeacherConfig:
     :param schedule: ``[[step, weights], ...]`` later changes of the ground-truth weights (non-stationary teacher)
     :param scale: typical ``|segment utility|`` for the skip / equal thresholds of the presets
     :param kind: ``scripted`` (answers from the ground-truth reward) or ``human`` (a person, on the labelling page)
+    :param answers_at: a scripted teacher answers each query at the weight it is asked at (``asked``, B-Pref's), or by
+        its own weights whatever it is asked (``own``: a simulated person, see docs/labelling.md)
     """
 
     name: str
@@ -61,9 +63,11 @@ class TeacherConfig:
     schedule: list[Any] = field(default_factory=list)
     scale: float = 1.0
     kind: str = "scripted"
+    answers_at: str = "asked"
 
 
 TEACHER_KINDS = ("scripted", "human")
+ANSWERS_AT = ("asked", "own")  # sb3_lemur.preferences.teachers.ANSWERS_AT (kept here: the config is read without torch)
 # The names of sb3_lemur.preferences.query_sampling.QUERY_SAMPLERS (kept here: the config is read without torch).
 QUERY_SAMPLER_NAMES = ("uniform", "entropy", "disagreement")
 QUERY_SOURCES = ("uniform", "recent", "mixture")
@@ -439,6 +443,11 @@ def _validate(config: LemurConfig, where: str) -> None:
             raise ConfigError(f"{where}: teacher {teacher.name!r} has kind {teacher.kind!r}: use 'scripted' or 'human'")
         if teacher.kind == "scripted" and teacher.weights is None:
             raise ConfigError(f"{where}: scripted teacher {teacher.name!r} needs weights (one per native objective)")
+        if teacher.answers_at not in ANSWERS_AT:
+            raise ConfigError(
+                f"{where}: teacher {teacher.name!r} has answers_at {teacher.answers_at!r}: use 'asked' (at the query's "
+                "weight) or 'own' (by its own weights, a simulated person)"
+            )
         if teacher.kind == "human" and teacher.schedule:
             raise ConfigError(f"{where}: human teacher {teacher.name!r} cannot have a schedule: remove it")
     dims = {len(t.weights) for t in config.teachers if t.weights is not None}

@@ -30,7 +30,9 @@ def build_teacher(config: TeacherConfig, seed: int, human: HumanConfig | None = 
     weights: Any = config.weights
     if config.schedule:
         weights = WeightSchedule([(0, weights), *[(int(step), w) for step, w in config.schedule]])
-    teacher = ScriptedTeacher.from_preset(config.preset, config.name, weights, scale=config.scale, seed=seed)
+    teacher = ScriptedTeacher.from_preset(
+        config.preset, config.name, weights, scale=config.scale, seed=seed, answers_at=config.answers_at
+    )
     if config.eps is not None:
         teacher.eps = float(config.eps)
     return teacher

@@ -173,6 +173,10 @@ PRESETS: dict[str, dict[str, float]] = {
 }
 
 
+# How a scripted teacher answers a query asked at a weight: at that weight, or by its own (a simulated person).
+ANSWERS_AT = ("asked", "own")
+
+
 def _sigmoid(x: np.ndarray) -> np.ndarray:
     # exp(-log(1 + exp(-x))) never overflows, whatever the sign of x
     return np.exp(-np.logaddexp(0.0, -x))
@@ -201,6 +205,12 @@ class ScriptedTeacher:
     renormalised (so a stationary teacher whose anchor is its weight answers exactly at ``w_i``, and a teacher that
     changed its mind still answers with its new preferences around the asked weight).
 
+    A simulated person (``answers_at="own"``): the teacher is asked at a weight, as LEMUR asks, but ignores it and
+    answers every query by its own fixed utility ``weights_at(t) . r``, as a person asked "which clip do you prefer?"
+    would. The learner still records the asked weight as the label's (the harshest reading: it believes the answer was
+    given at that trade-off); ``bench/hidden_weight.py`` measures how well the weight-conditioned model recovers such a
+    teacher's utility.
+
     Non-stationary teachers: ``weights`` may be a :class:`WeightSchedule`; a query asked at step ``t`` is answered with
     ``weights.weights_at(t)``. The ``anchor`` that the learner is told defaults to the initial weights and does not
     follow later changes: the learner is not informed when a teacher changes its mind.
@@ -214,6 +224,8 @@ class ScriptedTeacher:
     :param equal_threshold: answer 0.5 when the segment utilities differ by less; 0 only on exact ties
     :param anchor: the declared anchor on the d-simplex; defaults to the initial weights
     :param seed: seed of the teacher's own generator (labels are reproducible given the seed and the queries)
+    :param answers_at: ``"asked"`` (B-Pref's teacher: each query at the weight it is asked at) or ``"own"`` (a simulated
+        person: every query by its own weights, whatever weight it is asked at)
     """
 
     def __init__(
@@ -228,6 +240,7 @@ class ScriptedTeacher:
         equal_threshold: float = 0.0,
         anchor: Sequence[float] | np.ndarray | None = None,
         seed: int | None = None,
+        answers_at: str = "asked",
     ) -> None:
         if not isinstance(name, str) or not name:
             raise ValueError(f"a teacher needs a non-empty string name, got {name!r}")
@@ -241,7 +254,10 @@ class ScriptedTeacher:
             raise ValueError(f"skip_threshold must be finite (0 disables skipping), got {skip_threshold}")
         if not (math.isfinite(equal_threshold) and equal_threshold >= 0.0):
             raise ValueError(f"equal_threshold must be finite and >= 0 (0 disables it), got {equal_threshold}")
+        if answers_at not in ANSWERS_AT:
+            raise ValueError(f"answers_at must be one of {', '.join(ANSWERS_AT)}, got {answers_at!r}")
         self.name = name
+        self.answers_at = answers_at
         self.schedule = weights if isinstance(weights, WeightSchedule) else WeightSchedule([(0, weights)])
         initial = self.schedule.initial
         self.anchor = initial if anchor is None else check_weight(anchor, len(initial), name=f"anchor of teacher {name!r}")
@@ -262,6 +278,7 @@ class ScriptedTeacher:
         seed: int | None = None,
         *,
         anchor: Sequence[float] | np.ndarray | None = None,
+        answers_at: str = "asked",
     ) -> ScriptedTeacher:
         """Build one of the B-Pref teachers: oracle, stoc, mistake, skip, myopic or equal (see :data:`PRESETS`).
 
@@ -272,6 +289,7 @@ class ScriptedTeacher:
             uses the mean episode return times H / episode length); the skip and equal thresholds are 0.1 * scale
         :param seed: seed of the teacher's generator
         :param anchor: the declared anchor; defaults to the initial weights
+        :param answers_at: ``"asked"`` or ``"own"`` (see the class docstring)
         """
         if preset not in PRESETS:
             raise ValueError(f"unknown teacher preset {preset!r}: use one of {', '.join(PRESETS)}")
@@ -280,7 +298,7 @@ class ScriptedTeacher:
         settings = dict(PRESETS[preset])
         settings["skip_threshold"] *= scale
         settings["equal_threshold"] *= scale
-        return cls(name, weights, anchor=anchor, seed=seed, **settings)
+        return cls(name, weights, anchor=anchor, seed=seed, answers_at=answers_at, **settings)
 
     def reseed(self, seed: int | None) -> None:
         """Restart the teacher's generator.
@@ -351,9 +369,11 @@ class ScriptedTeacher:
         :param second: the B second segments sigma^1 (with native rewards)
         :param step: the environment step at which the queries are asked
         :param weight: (B, d) per-query weights to answer at (the paper's Dirichlet draws), or None for the teacher's
-            own weight
+            own weight; ignored when ``answers_at == "own"``
         :return: (B,) float32 labels: 1 = second preferred, 0 = first, 0.5 = equal, nan = skipped
         """
+        if self.answers_at == "own":
+            weight = None
         u0 = self.utilities(first, step, weight)
         u1 = self.utilities(second, step, weight)
         if u0.shape != u1.shape:
@@ -383,7 +403,8 @@ class ScriptedTeacher:
     def __repr__(self) -> str:
         return (
             f"ScriptedTeacher({self.name!r}, {self.schedule!r}, beta={self.beta}, gamma={self.gamma}, eps={self.eps}, "
-            f"skip_threshold={self.skip_threshold}, equal_threshold={self.equal_threshold}, anchor={self.anchor.tolist()})"
+            f"skip_threshold={self.skip_threshold}, equal_threshold={self.equal_threshold}, anchor={self.anchor.tolist()}, "
+            f"answers_at={self.answers_at!r})"
         )
 
 
