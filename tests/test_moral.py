@@ -368,3 +368,29 @@ def test_moral_config_errors(tmp_path: Path) -> None:
         tiny_config("moral.demo_episodes:0")
     with pytest.raises(ConfigError, match="unknown algo 'lemur' for MORAL"):
         MORAL(ENV_ID, tiny_config(), tmp_path, verbose=0, algo="lemur")
+
+
+def test_labels_asked_after_the_last_checkpoint_are_replayed_on_resume_not_asked_again(
+    tmp_path: Path, one_torch_thread
+) -> None:
+    # A MORL checkpoint at step 200; the run dies after the labels of steps 240 and 280 were stored.
+    config = tiny_config("checkpoint_freq:200")
+    moral = MORAL(ENV_ID, config, tmp_path, seed=0, verbose=0)
+    with pytest.raises(SimulatedCrash):
+        moral.learn(callback=CrashAfterLabels(moral, 7))
+    state = json.loads((tmp_path / "checkpoint" / "lemur.json").read_text())
+    assert state["has_population"] and state["num_timesteps"] < 280  # the checkpoint holds neither label
+    stored = {name: PreferenceDataset.open(tmp_path / "preferences" / name) for name in "AB"}
+    before = {name: (data.steps.tolist(), data.observations0.copy()) for name, data in stored.items()}
+    assert sorted(before["A"][0] + before["B"][0]) == [40, 80, 120, 160, 200, 240, 280]
+    resumed = load_run(tmp_path, verbose=0)
+    assert resumed.last_feedback_step == 280 and resumed.queries_used() == {"A": 4, "B": 3}
+    resumed.learn()
+    results = resumed.results()
+    # The resumed run asks only the one label left of its 8, at step 320, as an uninterrupted run does.
+    assert results["queries_per_teacher"] == {"A": 4, "B": 4}
+    assert [step for step, _ in results["moral_weight_history"]] == [0, 40, 80, 120, 160, 200, 240, 280, 320]
+    for name, (steps, observations) in before.items():
+        data = PreferenceDataset.open(tmp_path / "preferences" / name)
+        assert data.steps.tolist()[: len(steps)] == steps and len(set(data.steps.tolist())) == len(data)
+        np.testing.assert_array_equal(data.observations0[: len(steps)], observations)  # the same pairs, kept as asked
