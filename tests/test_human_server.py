@@ -5,6 +5,7 @@ from __future__ import annotations
 import ctypes.util
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -636,11 +637,61 @@ def test_only_the_next_queries_are_drawn_ahead_and_a_renderer_process_draws_them
     assert renderer._process is None
 
 
-def test_several_labellers_answering_at_once_lose_and_duplicate_nothing(tmp_path):
+def http_call(port: int, method: str, path: str, token: str, tab: str, body: dict | None = None) -> tuple[int, dict]:
+    """One request of a tab to the labelling server: its status and JSON reply ({} for a clip)."""
     import json
-    import threading
     import urllib.error
     import urllib.request
+
+    url = f"http://127.0.0.1:{port}{path}{'&' if '?' in path else '?'}token={token}&tab={tab}"
+    data = None if body is None else json.dumps(body).encode()
+    request = urllib.request.Request(url, data=data, method=method, headers={"Content-Type": "application/json"})
+    try:
+        with urllib.request.urlopen(request, timeout=30) as response:
+            payload = response.read()
+            is_json = response.headers.get_content_type() == "application/json"
+            return response.status, json.loads(payload) if is_json else {}
+    except urllib.error.HTTPError as error:
+        return error.code, json.loads(error.read() or b"{}")
+
+
+def labelling_tab(
+    port: int, teacher: HumanTeacher, tab: str, acknowledged: dict[str, list[int]], failures: list[str],
+    keep_waiting: Callable[[], bool] = lambda: False, on_answer: Callable[[], None] = lambda: None,
+) -> None:  # fmt: skip
+    """A tab answering its teacher's queries as the page does (clips fetched, shown, then the answer) until none is
+    left and ``keep_waiting()`` is false; acknowledged query ids and anything unexpected are recorded."""
+    try:
+        while True:
+            status, reply = http_call(port, "GET", "/api/next", teacher.token, tab)
+            query = reply["query"]
+            if query is None:
+                if not keep_waiting():
+                    return
+                time.sleep(0.5)  # an idle page asks again every 2 s; no faster, so that training is not starved
+                continue
+            deadline = time.monotonic() + 60
+            while (clips := http_call(port, "GET", f"/api/queries/{query['id']}", teacher.token, tab)[1]["clips"]) != "ready":
+                if clips == "failed" or time.monotonic() > deadline:
+                    failures.append(f"{teacher.name} {tab} {query['id']}: clips {clips}")
+                    return
+                time.sleep(0.02)
+            for side in "01":
+                assert http_call(port, "GET", f"/api/clips/{query['id']}/{side}", teacher.token, tab)[0] == 200
+            assert http_call(port, "POST", "/api/shown", teacher.token, tab, {"query_id": query["id"]})[0] == 200
+            time.sleep(0.06)
+            status, reply = http_call(port, "POST", "/api/answer", teacher.token, tab, {"query_id": query["id"], "label": 1})
+            if status == 200:
+                acknowledged[teacher.name].append(query["id"])
+                on_answer()
+            else:
+                failures.append(f"{teacher.name} {tab} {query['id']}: {status} {reply}")
+    except Exception as error:  # noqa: BLE001 - reported by the test's assertion
+        failures.append(repr(error))
+
+
+def test_several_labellers_answering_at_once_lose_and_duplicate_nothing(tmp_path):
+    import threading
 
     from sb3_lemur.human.server import LabellingServer
 
@@ -656,39 +707,8 @@ def test_several_labellers_answering_at_once_lose_and_duplicate_nothing(tmp_path
     acknowledged: dict[str, list[int]] = {"ann": [], "bob": []}
     failures: list[str] = []
 
-    def call(method: str, path: str, token: str, tab: str, body: dict | None = None) -> tuple[int, dict]:
-        url = f"http://127.0.0.1:{server.port}{path}{'&' if '?' in path else '?'}token={token}&tab={tab}"
-        data = None if body is None else json.dumps(body).encode()
-        request = urllib.request.Request(url, data=data, method=method, headers={"Content-Type": "application/json"})
-        try:
-            with urllib.request.urlopen(request, timeout=30) as response:
-                payload = response.read()
-                return response.status, json.loads(
-                    payload
-                ) if response.headers.get_content_type() == "application/json" else {}
-        except urllib.error.HTTPError as error:
-            return error.code, json.loads(error.read() or b"{}")
-
     def labeller(teacher: HumanTeacher, tab: str) -> None:
-        try:
-            while True:
-                status, reply = call("GET", "/api/next", teacher.token, tab)
-                query = reply["query"]
-                if query is None:
-                    return
-                while call("GET", f"/api/queries/{query['id']}", teacher.token, tab)[1]["clips"] != "ready":
-                    time.sleep(0.02)
-                for side in "01":
-                    assert call("GET", f"/api/clips/{query['id']}/{side}", teacher.token, tab)[0] == 200
-                assert call("POST", "/api/shown", teacher.token, tab, {"query_id": query["id"]})[0] == 200
-                time.sleep(0.06)
-                status, reply = call("POST", "/api/answer", teacher.token, tab, {"query_id": query["id"], "label": 1})
-                if status == 200:
-                    acknowledged[teacher.name].append(query["id"])
-                else:
-                    failures.append(f"{teacher.name} {tab} {query['id']}: {status} {reply}")
-        except Exception as error:  # noqa: BLE001 - reported by the assertion below
-            failures.append(repr(error))
+        labelling_tab(server.port, teacher, tab, acknowledged, failures)
 
     threads = [threading.Thread(target=labeller, args=(t, f"tab{k}")) for t in teachers for k in range(3)]
     try:
@@ -704,3 +724,71 @@ def test_several_labellers_answering_at_once_lose_and_duplicate_nothing(tmp_path
         assert sorted(stored) == sorted(acknowledged[teacher.name]) == list(range(5))  # none lost, none twice
         events = FeedbackLog(tmp_path / teacher.name, read_only=True).events()
         assert sorted(e["query_id"] for e in events) == list(range(5))
+
+
+@pytest.mark.slow  # about 40 s: a LEMUR run of 600 MORL steps with two people, three tabs each
+def test_several_labellers_answer_while_a_training_run_goes_on_and_nothing_is_lost_or_duplicated(
+    tmp_path, one_torch_thread
+):
+    import threading
+
+    from sb3_lemur.config import load_zoo_config
+    from sb3_lemur.lemur import LEMUR
+
+    config = load_zoo_config("lemur", "mo-two-goal-point-v0", overrides=[
+        "teachers:[{name: ann, kind: human}, {name: bob, kind: human}]", "n_timesteps:600", "explorer_steps:200",
+        "explorer.learning_starts:100", "queries_per_session:4", "total_queries:8", "feedback_interval:200",
+        "population.exchange_every:200", "population.pop_size:2", "checkpoint_freq:0", "reward_model.epochs_first:3",
+        "reward_model.epochs_update:2", "member.batch_size:32", "eval_episodes:1", "human.render_process:false",
+        "human.min_view_s:0.05", "human.refit_labels:3", "human.frame_size:32",
+    ])  # fmt: skip
+    lemur = LEMUR("mo-two-goal-point-v0", config, tmp_path / "run", verbose=0)
+    lemur.start_labelling(quiet=True)
+    port = lemur.labelling.port
+    errors: list[BaseException] = []
+
+    def train() -> None:
+        try:
+            lemur.learn()
+        except BaseException as error:  # noqa: BLE001 - reported below
+            errors.append(error)
+
+    training = threading.Thread(target=train, name="training")
+    acknowledged: dict[str, list[int]] = {"ann": [], "bob": []}
+    failures: list[str] = []
+    steps_at_answers: list[int] = []
+    humans = [lemur.teacher(name) for name in ("ann", "bob")]
+
+    deadline = time.monotonic() + 120
+
+    def keep_waiting() -> bool:  # more queries come with the next sessions, until the budget is answered
+        return sum(map(len, acknowledged.values())) < 16 and time.monotonic() < deadline
+
+    tabs = [
+        threading.Thread(target=labelling_tab, args=(port, teacher, f"tab{k}", acknowledged, failures, keep_waiting,
+                                                     lambda: steps_at_answers.append(lemur.num_timesteps)))
+        for teacher in humans for k in range(3)
+    ]  # fmt: skip
+    try:
+        training.start()
+        for tab in tabs:
+            tab.start()
+        for tab in tabs:
+            tab.join(120)
+        training.join(120)
+    finally:
+        lemur.close()
+    assert not errors and not training.is_alive(), errors
+    assert not failures, failures
+    assert lemur.num_timesteps == 600  # training went on to its budget
+    # Answers arrived while the members trained: the env steps advanced between the first answer and the last, and
+    # the last one came before the run's end.
+    assert len(steps_at_answers) == 16 and steps_at_answers[0] < steps_at_answers[-1] < 600
+    for teacher in humans:
+        stored = lemur.learner.datasets[teacher.name].query_ids.tolist()
+        assert sorted(stored) == sorted(acknowledged[teacher.name]) == list(range(8))  # none lost, none twice
+        on_disk = PreferenceDataset.open(tmp_path / "run" / "preferences" / teacher.name, read_only=True)
+        assert sorted(on_disk.query_ids.tolist()) == list(range(8))
+        events = FeedbackLog(tmp_path / "run" / "preferences" / teacher.name, read_only=True).events()
+        assert sorted(e["query_id"] for e in events) == list(range(8))
+    assert lemur.queries_used() == {"ann": 8, "bob": 8}
