@@ -611,6 +611,30 @@ def test_a_frame_stride_draws_every_kth_step_and_the_body_still_moves_by_every_s
         ClipRenderer(lambda: None, frame_stride=0)
 
 
+def test_cheetah_frames_carry_the_distance_and_speed_in_a_corner(monkeypatch):
+    offscreen_gl(monkeypatch)
+    live = make_mo_env("mo-halfcheetah-v5")
+    observation, _ = live.reset(seed=1)
+    observations = np.array([live.step(np.ones(6, np.float32))[0] for _ in range(3)])
+    make = lambda: make_mo_env("mo-halfcheetah-v5", render_mode="rgb_array")  # noqa: E731
+    drawn = {}
+    for overlay in (True, False):
+        for speed in (5.0, 1.0):
+            renderer = ClipRenderer(make, frame_size=128, overlay=overlay)
+            env = renderer.new_env()
+            env.reset(seed=0)
+            fast = observations.copy()
+            fast[:, 8] = speed
+            drawn[overlay, speed] = renderer.render_segment(env, fast, None)[-1].astype(int)
+            env.close()
+    with_text, plain = drawn[True, 5.0], drawn[False, 5.0]
+    changed = np.argwhere(np.abs(with_text - plain).sum(-1) > 0)
+    assert len(changed) > 50 and changed[:, 0].max() < 20 and changed[:, 1].min() < 10  # the top-left corner only
+    # The text reads the motion: another speed (and so another distance), other digits in the corner.
+    assert np.abs(drawn[True, 1.0][:20] - with_text[:20]).sum() > 0
+    assert ClipRenderer(make, overlay=True).__getstate__()["overlay"] is True  # the renderer process draws it too
+
+
 def test_only_the_next_queries_are_drawn_ahead_and_a_renderer_process_draws_them(tmp_path):
     from sb3_lemur.human.clips import EnvMaker
 

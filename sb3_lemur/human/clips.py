@@ -151,6 +151,25 @@ def _fit(frame: np.ndarray, size: int) -> np.ndarray:
     return np.asarray(image.resize((size, size), resample))
 
 
+def draw_motion_overlay(frame: np.ndarray, distance: float, speed: float) -> np.ndarray:
+    """Write the distance run since the clip began and the current forward speed in the frame's top-left corner, white
+    on a dark box (so that it reads over the sky and the floor alike).
+
+    :param frame: (h, w, 3) uint8 frame
+    :param distance: metres along x since the segment's first step
+    :param speed: the root's x velocity, m/s
+    """
+    from PIL import Image, ImageDraw
+
+    image = Image.fromarray(np.ascontiguousarray(frame, dtype=np.uint8))
+    draw = ImageDraw.Draw(image)
+    text = f"{distance:+.2f} m  {speed:+.2f} m/s"
+    box = draw.textbbox((3, 2), text)
+    draw.rectangle((box[0] - 2, box[1] - 1, box[2] + 2, box[3] + 2), fill=(20, 20, 20))
+    draw.text((3, 2), text, fill=(255, 255, 255))
+    return np.asarray(image)
+
+
 def episode_over_card(size: int) -> np.ndarray:
     """A grey frame reading "episode over" (shown for the padded steps after an episode ended)."""
     from PIL import Image, ImageDraw
@@ -254,12 +273,14 @@ class ClipRenderer:
     :param frame_stride: draw every ``frame_stride``-th step of a segment (1: every step); the clip's frame rate is
         divided by it, so that a clip lasts as long as its segment would at ``fps``
     :param encoder_threads: threads of the VP8 encoder (see :func:`encode_clip`)
+    :param overlay: on envs whose body runs along x (MuJoCo locomotion), write the distance run since the clip began
+        and the current forward speed on each frame (:func:`draw_motion_overlay`)
     """
 
     def __init__(
         self, make_env: Callable[[], Any], fps: int = 15, frame_size: int = 256, render_ahead: int = 8,
         in_process: bool = True, shadows: bool = False, reflections: bool = False, frame_stride: int = 1,
-        encoder_threads: int = 1,
+        encoder_threads: int = 1, overlay: bool = True,
     ):  # fmt: skip
         if int(frame_stride) < 1:
             raise ValueError(f"frame_stride must be a positive integer (1 draws every step), got {frame_stride!r}")
@@ -272,6 +293,7 @@ class ClipRenderer:
         self.reflections = bool(reflections)
         self.frame_stride = int(frame_stride)
         self.encoder_threads = int(encoder_threads)
+        self.overlay = bool(overlay)
         self._teachers: list[HumanTeacher] = []
         self._urgent: collections.deque[tuple[HumanTeacher, Query]] = collections.deque()
         self._state: dict[tuple[str, int], str] = {}
@@ -286,7 +308,7 @@ class ClipRenderer:
 
     def __getstate__(self) -> dict[str, Any]:
         """The settings only (what a renderer process needs): queues, locks, threads and teachers stay here."""
-        keep = ("make_env", "fps", "frame_size", "shadows", "reflections", "frame_stride", "encoder_threads")
+        keep = ("make_env", "fps", "frame_size", "shadows", "reflections", "frame_stride", "encoder_threads", "overlay")
         return {key: getattr(self, key) for key in keep}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -454,7 +476,10 @@ class ClipRenderer:
                 qpos = np.array(unwrapped.data.qpos, dtype=np.float64)
                 qpos[0] = x
                 unwrapped.set_state(qpos, np.array(unwrapped.data.qvel, dtype=np.float64))
-            frames.append(_fit(env.render(), self.frame_size))
+            frame = _fit(env.render(), self.frame_size)
+            if moves and self.overlay:
+                frame = draw_motion_overlay(frame, x, float(unwrapped.data.qvel[0]))
+            frames.append(frame)
         return frames
 
     def _run(self) -> None:

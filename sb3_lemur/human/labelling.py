@@ -88,7 +88,7 @@ def serve_labelling(
     renderer = ClipRenderer(
         EnvMaker(env_id, env_kwargs), settings.fps, settings.frame_size, settings.render_ahead,
         in_process=not settings.render_process, shadows=settings.shadows, reflections=settings.reflections,
-        frame_stride=settings.frame_stride,
+        frame_stride=settings.frame_stride, overlay=settings.overlay,
     )  # fmt: skip
     bind = settings.host if host is None else host
     task = task_for(env_id, settings)

@@ -31,6 +31,8 @@ class HumanConfig:
     :param shadows: draw MuJoCo's shadows (off: on a machine without a GPU they cost most of each frame; the body, the
         tracking camera and the floor are drawn either way)
     :param reflections: draw MuJoCo's floor reflections
+    :param overlay: write the distance run and the forward speed on the frames of envs whose body runs along x
+        (MuJoCo locomotion: MO-HalfCheetah, MO-Hopper)
     """
 
     host: str = "127.0.0.1"
@@ -48,6 +50,7 @@ class HumanConfig:
     frame_stride: int = 1
     shadows: bool = False
     reflections: bool = False
+    overlay: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.port, int) or not 0 <= self.port <= 65535:
@@ -73,6 +76,6 @@ class HumanConfig:
             raise ValueError(f"frame_size must be a multiple of 16 pixels (>= 16), got {self.frame_size!r}")
         if isinstance(self.frame_stride, bool) or not isinstance(self.frame_stride, int) or self.frame_stride < 1:
             raise ValueError(f"frame_stride must be a positive integer (1 draws every step), got {self.frame_stride!r}")
-        for key in ("shadows", "reflections"):
+        for key in ("shadows", "reflections", "overlay"):
             if not isinstance(getattr(self, key), bool):
                 raise ValueError(f"{key} must be true or false, got {getattr(self, key)!r}")

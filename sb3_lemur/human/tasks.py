@@ -28,14 +28,16 @@ TASKS: dict[str, dict[str, Any]] = {
         "description": "A two-legged cheetah runs along the floor. Pick the clip whose cheetah does better by your own "
         "trade-off between running forward fast and using little energy.",
         "legend": "The camera follows the cheetah: watch the floor's tiles pass to judge its speed; forward is to the "
-        "right. Grey card: the episode was over.",
+        "right. Top left: the distance run since the clip began and the current forward speed. Grey card: the episode "
+        "was over.",
         "objectives": ["forward speed (to the right)", "energy: small, smooth joint torques"],
     },
     "mo-hopper-v5": {
         "description": "A one-legged hopper moves along the floor. Pick the clip whose hopper does better by your own "
         "trade-off between moving forward and jumping high.",
         "legend": "The camera follows the hopper: watch the floor to judge its speed; forward is to the right. "
-        "Grey card: the episode was over.",
+        "Top left: the distance moved since the clip began and the current forward speed. Grey card: the episode was "
+        "over.",
         "objectives": ["forward speed (to the right)", "jump height"],
     },
 }
