@@ -108,7 +108,8 @@ def score(
         predicted = learner.vector_reward(*tensors).numpy()
         returns = []
         for batch in pairs:
-            flat = [th.as_tensor(a.reshape(-1, a.shape[-1])) for a in (batch.observations, batch.actions, batch.next_observations)]
+            arrays = (batch.observations, batch.actions, batch.next_observations)
+            flat = [th.as_tensor(a.reshape(-1, a.shape[-1])) for a in arrays]
             returns.append(learner.vector_reward(*flat).numpy().reshape(len(batch), -1, predicted.shape[1]).sum(axis=1))
     native = heldout.native_rewards[:n, 0].astype(np.float64)
     result = {}

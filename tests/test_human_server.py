@@ -600,7 +600,8 @@ def test_a_frame_stride_draws_every_kth_step_and_the_body_still_moves_by_every_s
         observations.append(observation)
     observations = np.array(observations)
     observations[:, 8] = 5.0  # the root's x velocity
-    renderer = ClipRenderer(lambda: make_mo_env("mo-halfcheetah-v5", render_mode="rgb_array"), fps=15, frame_size=64, frame_stride=2)
+    make = lambda: make_mo_env("mo-halfcheetah-v5", render_mode="rgb_array")  # noqa: E731
+    renderer = ClipRenderer(make, fps=15, frame_size=64, frame_stride=2)
     env = renderer.new_env()
     env.reset(seed=0)
     frames = renderer.render_segment(env, observations, None)
@@ -751,9 +752,7 @@ def test_several_labellers_answering_at_once_lose_and_duplicate_nothing(tmp_path
 
 
 @pytest.mark.slow  # about 40 s: a LEMUR run of 600 MORL steps with two people, three tabs each
-def test_several_labellers_answer_while_a_training_run_goes_on_and_nothing_is_lost_or_duplicated(
-    tmp_path, one_torch_thread
-):
+def test_several_labellers_answer_while_a_training_run_goes_on_and_nothing_is_lost_or_duplicated(tmp_path, one_torch_thread):
     import threading
 
     from sb3_lemur.config import load_zoo_config

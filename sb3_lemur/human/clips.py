@@ -182,7 +182,7 @@ def episode_over_card(size: int) -> np.ndarray:
     return np.asarray(image)
 
 
-def encode_clip(frames: list[np.ndarray], path: Path, fps: int, threads: int = 1) -> None:
+def encode_clip(frames: list[np.ndarray], path: Path, fps: float, threads: int = 1) -> None:
     """Write frames as a WebM (VP8) clip, atomically (a temporary file, then renamed).
 
     :param frames: (h, w, 3) uint8 frames, h and w multiples of 16
