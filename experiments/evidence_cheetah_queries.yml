@@ -1,7 +1,7 @@
 # Evidence on the paper's mo-halfcheetah-v5 with the query settings docs/query-coverage.md recommends: LEMUR, the
 # Oracle, Utilitarian and LEMUR with the ensemble reward model, 3 seeds each, at the budget of
 # experiments/evidence_cheetah.yml (8k pre-training + 60k MORL env steps, 6 members, turns of 5000 steps, 1200 labels
-# per teacher, H = 50). Prepared, not run yet.
+# per teacher, H = 50). Seed 0 of LEMUR and the Oracle has run (docs/results.md); the rest has not.
 #
 #   python -m sb3_lemur.experiment experiments/evidence_cheetah_queries.yml --max-procs 1     # resumes; skips finished runs
 #   python -m sb3_lemur.report logs/evidence_cheetah_queries -o docs/results_cheetah_queries/report.md
