@@ -171,7 +171,7 @@ class LEMUR:
         self.population: Any = None  # a Population once pre-training is over
         if config.population.engine == "batched":
             try:
-                check_batched_engine(self.env.action_space, self._member_kwargs())
+                check_batched_engine(self.env.action_space, self.member_kwargs())
             except ValueError as error:
                 raise ConfigError(f"{env_id}: {error}") from None
         self.parts = [make_part(self) for make_part in recipe.parts]  # the recipe's own outer-loop parts
@@ -202,7 +202,7 @@ class LEMUR:
             self.explore(callback, progress_bar)  # unsupervised pre-training, in checkpointed chunks
             if self.population is None:
                 self.start_morl()  # the population takes over the explorer's buffer
-            if self.learner is not None and self.last_feedback_step is None and self._segments_available():
+            if self.learner is not None and self.last_feedback_step is None and self.segments_available():
                 self._feedback(list(self.active), self.num_timesteps)  # the first session
                 self.save()
             callbacks = [c for part in self.parts for c in part.turn_callbacks(self)] + [StopAtSafePoint()]
@@ -260,7 +260,7 @@ class LEMUR:
             # transitions get theirs frozen at first use (their k-NN values are dropped).
             self.buffer.relabel = self.config.population.relabel
             self.buffer.cache_versions.fill(-1)
-        self.population = self._make_population()
+        self.population = self.make_population()
 
     def _due_events(self) -> None:
         """Between two MORL turns: teachers join, ground-truth weights follow their schedules, people's models are
@@ -276,9 +276,9 @@ class LEMUR:
             teacher.current_step = step
         if self.source.refit_asynchronous(step, self.active) and self.config.relabel_all:
             self.buffer.relabel_all()
-        if self.learner is not None and self._budget_left() and self.schedule.session_due(step):
+        if self.learner is not None and self.budget_left() and self.schedule.session_due(step):
             # Without pre-training the first session waits until the buffer holds one segment per query.
-            if self.last_feedback_step is not None or self._segments_available():
+            if self.last_feedback_step is not None or self.segments_available():
                 self._feedback(list(self.active), step)
         for part in self.parts:
             part.between_turns(self)
@@ -319,7 +319,7 @@ class LEMUR:
         """
         return self.recipe.reward_source(self, panel)
 
-    def _make_population(self) -> Population:
+    def make_population(self) -> Population:
         """The recipe's population, wired to this run's logs and buffer."""
         population = self.recipe.population(self)
         population.on_log = self._log_extras
@@ -330,11 +330,12 @@ class LEMUR:
         population.archive.prune()
         return population
 
-    def _member_kwargs(self) -> dict[str, Any]:
+    def member_kwargs(self) -> dict[str, Any]:
         """SB3 keyword arguments of every SAC member, as the recipe makes them from the config."""
         return self.recipe.member_kwargs(self.config, self.env.action_space)
 
-    def _budget_left(self) -> bool:
+    def budget_left(self) -> bool:
+        """Whether any teacher has queries left now (the reward source's budget at the current MORL step)."""
         return self.source.budget_left(self.num_timesteps)
 
     def part(self, kind: type[P]) -> P:
@@ -386,7 +387,8 @@ class LEMUR:
             return population.collected_store()
         return self.buffer
 
-    def _segments_available(self) -> bool:
+    def segments_available(self) -> bool:
+        """Whether the query store holds one valid segment at least (the first session waits for it)."""
         return len(valid_segment_starts(self.query_store(), self.config.segment_length, self.pad_terminations())[0]) > 0
 
     def active_ref_point(self) -> np.ndarray | None:

@@ -15,10 +15,12 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.env_util import make_vec_env
+from sb3_lemur.morld.archive import ParetoArchive
 from sb3_lemur.morld.batched import BatchedMORLDPopulation
 from sb3_lemur.morld.evaluation import MemberEvaluation
 from sb3_lemur.morld.population import MORLDPopulation
 from sb3_lemur.reward_models.base import TransitionReward
+from sb3_lemur.run_context import RunContext
 
 
 class Population(Protocol):
@@ -33,6 +35,7 @@ class Population(Protocol):
     objective_names: list[str]
     teacher_weights: np.ndarray | None
     ref_point: np.ndarray | None
+    archive: ParetoArchive
     on_log: Any
 
     @property
@@ -71,7 +74,7 @@ class Population(Protocol):
 class PopulationFactory(Protocol):
     """Builds a run's population once pre-training is over (and again on resume, before its members are loaded)."""
 
-    def __call__(self, lemur: Any) -> Population:
+    def __call__(self, lemur: RunContext) -> Population:
         """
         :param lemur: the run (env, reward, buffer, config, teachers)
         """
@@ -103,7 +106,7 @@ def member_kwargs(config: Any, action_space: Any) -> dict[str, Any]:
     return kwargs
 
 
-def build_morld(lemur: Any, single: bool, kwargs: dict[str, Any] | None = None) -> MORLDPopulation:
+def build_morld(lemur: RunContext, single: bool, kwargs: dict[str, Any] | None = None) -> MORLDPopulation:
     """A MORL/D population on the run's buffer and reward (the batched engine when the config asks for it).
 
     :param lemur: the run
@@ -130,7 +133,7 @@ def build_morld(lemur: Any, single: bool, kwargs: dict[str, Any] | None = None) 
     )  # fmt: skip
 
 
-def morld_population(lemur: Any) -> MORLDPopulation:
+def morld_population(lemur: RunContext) -> MORLDPopulation:
     """LEMUR's population: MORL/D over the m learned utilities (PSA, transfer, ``population.pop_size`` members).
 
     :param lemur: the run
@@ -138,7 +141,7 @@ def morld_population(lemur: Any) -> MORLDPopulation:
     return build_morld(lemur, single=False)
 
 
-def single_policy_population(lemur: Any) -> MORLDPopulation:
+def single_policy_population(lemur: RunContext) -> MORLDPopulation:
     """One SAC on the arithmetic mean of the learned utilities (the Utilitarian and Naive baselines' optimiser).
 
     :param lemur: the run

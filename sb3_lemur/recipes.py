@@ -20,9 +20,10 @@ from sb3_lemur.populations import PopulationFactory, member_kwargs, morld_popula
 from sb3_lemur.preferences.teachers import TeacherPanel
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_source import GroundTruthRewardSource, RewardSource, preference_source
+from sb3_lemur.run_context import RunContext
 from sb3_lemur.run_store import front_alignment
 
-RewardSourceFactory = Callable[[Any, TeacherPanel], RewardSource]
+RewardSourceFactory = Callable[[RunContext, TeacherPanel], RewardSource]
 
 
 class RunPart:
@@ -34,33 +35,33 @@ class RunPart:
     configuration there with a :class:`~sb3_lemur.config.ConfigError`.
     """
 
-    def pre_morl(self, run: Any) -> None:
+    def pre_morl(self, run: RunContext) -> None:
         """Work between pre-training and the MORL stage; resumable: called again after a restart until the population
         exists (a checkpoint after each piece keeps what is done).
 
         :param run: the run
         """
 
-    def turn_callbacks(self, run: Any) -> list[BaseCallback]:
+    def turn_callbacks(self, run: RunContext) -> list[BaseCallback]:
         """SB3 callbacks of every MORL turn (before the caller's), e.g. to ask a query in the middle of a turn.
 
         :param run: the run
         """
         return []
 
-    def between_turns(self, run: Any) -> None:
+    def between_turns(self, run: RunContext) -> None:
         """After the run's own events between two MORL turns (teachers joining, feedback).
 
         :param run: the run
         """
 
-    def after_turn(self, run: Any) -> None:
+    def after_turn(self, run: RunContext) -> None:
         """After every MORL turn (its evaluation included).
 
         :param run: the run
         """
 
-    def teacher_joined(self, run: Any, name: str) -> None:
+    def teacher_joined(self, run: RunContext, name: str) -> None:
         """A teacher joined (the reward source and the population know already).
 
         :param run: the run
@@ -77,7 +78,7 @@ class RunPart:
         :param directory: the new checkpoint folder
         """
 
-    def restore(self, run: Any, state: dict[str, Any], checkpoint: Path) -> None:
+    def restore(self, run: RunContext, state: dict[str, Any], checkpoint: Path) -> None:
         """Restore what :meth:`state` and :meth:`save` wrote (after the reward source's state, before the population is
         rebuilt; the parts in recipe order).
 
@@ -86,14 +87,14 @@ class RunPart:
         :param checkpoint: the checkpoint folder
         """
 
-    def log(self, run: Any, logger: Any) -> None:
+    def log(self, run: RunContext, logger: Any) -> None:
         """Record the part's figures at each population log (after the run's own).
 
         :param run: the run
         :param logger: the SB3 logger
         """
 
-    def results(self, run: Any) -> dict[str, Any]:
+    def results(self, run: RunContext) -> dict[str, Any]:
         """The part's ``results.json`` entries.
 
         :param run: the run
@@ -101,7 +102,7 @@ class RunPart:
         return {}
 
 
-RunPartFactory = Callable[[Any], RunPart]
+RunPartFactory = Callable[[RunContext], RunPart]
 
 
 def default_feedback_interval(config: Any) -> int:
@@ -112,7 +113,7 @@ def default_feedback_interval(config: Any) -> int:
     return int(config.feedback_interval)
 
 
-def front_alignment_of(run: Any) -> dict[str, Any] | None:
+def front_alignment_of(run: RunContext) -> dict[str, Any] | None:
     """Reward-alignment metrics of a run's learned reward on its population's last evaluation episodes, component j
     read as teacher j's utility by the reward source (None for the Oracle, or before any evaluation).
 
@@ -158,7 +159,7 @@ class Recipe:
     fixed_teachers: str | None = None
 
 
-def per_teacher_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
+def per_teacher_source(lemur: RunContext, panel: TeacherPanel) -> RewardSource:
     """One preference-trained reward model per teacher (LEMUR's).
 
     :param lemur: the run
@@ -167,17 +168,17 @@ def per_teacher_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
     return preference_source(PreferenceRewardLearner, lemur, panel)
 
 
-def pooled_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
+def pooled_source(lemur: RunContext, panel: TeacherPanel) -> RewardSource:
     """One reward model on the union of every teacher's labels, conditioned on the mean of their anchors (Naive's).
 
     :param lemur: the run
     :param panel: the teachers active at step 0
     """
-    anchor = np.mean([t.weights for t in lemur.config.teachers], axis=0)
+    anchor = np.mean(np.asarray([t.weights for t in lemur.config.teachers], dtype=np.float64), axis=0)
     return preference_source(PooledRewardLearner, lemur, panel, pooled_anchor=anchor)
 
 
-def ground_truth_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
+def ground_truth_source(lemur: RunContext, panel: TeacherPanel) -> RewardSource:
     """The teachers' ground-truth utilities (the Oracle's upper bound: nothing is asked).
 
     :param lemur: the run

@@ -17,6 +17,7 @@ from sb3_lemur.preferences.teachers import Teacher
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
 from sb3_lemur.reward_models.training import FitResult
+from sb3_lemur.run_context import RunContext
 
 
 def fit_summary(fit: FitResult) -> dict[str, Any]:
@@ -158,10 +159,11 @@ class PreferenceRewardSource:
     @property
     def reward(self) -> Any:
         """The learned vector reward."""
-        return self._learner.vector_reward
+        return self.preference_learner.vector_reward
 
     @property
-    def _learner(self) -> PreferenceRewardLearner:
+    def preference_learner(self) -> PreferenceRewardLearner:
+        """The preference learner (never None for this source)."""
         assert self.learner is not None
         return self.learner
 
@@ -173,21 +175,21 @@ class PreferenceRewardSource:
         return learned[:, index if learned.shape[1] > 1 else 0]
 
     def add_teacher(self, teacher: Teacher, truth: np.ndarray | None) -> None:
-        self._learner.add_teacher(teacher)
+        self.preference_learner.add_teacher(teacher)
 
     def follow_teachers(self, truth: np.ndarray | None) -> None:
         pass  # the learner is not told of a teacher's change of mind
 
     def queries_used(self, up_to_step: int | None = None) -> dict[str, int]:
-        return self._learner.queries_used(up_to_step=up_to_step)
+        return self.preference_learner.queries_used(up_to_step=up_to_step)
 
     def budget_left(self, step: int) -> bool:
-        learner = self._learner
+        learner = self.preference_learner
         used = learner.queries_used(up_to_step=step)
         return any(v + learner.outstanding(n) < self.total_queries for n, v in used.items())
 
     def feedback(self, names: list[str], step: int, store: EpisodeStore) -> dict[str, FitResult]:
-        learner = self._learner
+        learner = self.preference_learner
         waiting = set(learner.asynchronous_teachers())
         # Sessions of scripted teachers count the labels of earlier steps (a replayed run may hold later ones on disk);
         # a human teacher's answers arrive at any time, so all of them count, and so do its queries still waiting.
@@ -208,7 +210,7 @@ class PreferenceRewardSource:
         return fits
 
     def refit_asynchronous(self, step: int, active: list[str]) -> dict[str, FitResult]:
-        learner = self._learner
+        learner = self.preference_learner
         due = [n for n in learner.asynchronous_teachers() if n in active and learner.new_labels(n) >= self.refit_labels]
         if not due:
             return {}
@@ -223,22 +225,23 @@ class PreferenceRewardSource:
         pass
 
     def save(self, directory: Path) -> None:
-        self._learner.save_models(directory / "reward_models")
+        self.preference_learner.save_models(directory / "reward_models")
 
     def load(self, directory: Path) -> None:
         if (directory / "reward_models").exists():
-            self._learner.load_models(directory / "reward_models")
+            self.preference_learner.load_models(directory / "reward_models")
 
     def rng_state(self) -> dict[str, Any]:
-        return {"query": self._learner.query_rng.bit_generator.state, "trainers": self._learner.rng_states()}
+        learner = self.preference_learner
+        return {"query": learner.query_rng.bit_generator.state, "trainers": learner.rng_states()}
 
     def set_rng_state(self, state: dict[str, Any]) -> None:
         if state.get("query") is None:
             return
-        self._learner.query_rng.bit_generator.state = state["query"]
+        self.preference_learner.query_rng.bit_generator.state = state["query"]
         for name, trainer_state in (state.get("trainers") or {}).items():
-            if name in self._learner.trainers:
-                self._learner.trainers[name].rng.bit_generator.state = trainer_state
+            if name in self.preference_learner.trainers:
+                self.preference_learner.trainers[name].rng.bit_generator.state = trainer_state
 
 
 class QuietRewardSource:
@@ -315,7 +318,7 @@ class GroundTruthRewardSource(QuietRewardSource):
 
 
 def preference_source(
-    learner_class: type[PreferenceRewardLearner], lemur: Any, panel: Any, **learner_kwargs: Any
+    learner_class: type[PreferenceRewardLearner], lemur: RunContext, panel: Any, **learner_kwargs: Any
 ) -> PreferenceRewardSource:
     """A :class:`PreferenceRewardSource` whose learner is ``learner_class`` on a run's spaces, folder and config.
 

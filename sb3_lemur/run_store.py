@@ -31,6 +31,7 @@ from sb3_lemur.csv_logging import drop_rows_after
 from sb3_lemur.exploration import KNNStateEntropyReward, entropy_kwargs
 from sb3_lemur.metrics.alignment import reward_alignment
 from sb3_lemur.morld.evaluation import front_metrics, learned_rewards
+from sb3_lemur.run_context import RunContext
 from sb3_lemur.tensorboard_logs import drop_events_after
 from sb3_lemur.write_errors import checkpoint_write_error, is_write_error
 
@@ -264,7 +265,7 @@ def front_alignment(
     return reward_alignment(predicted, true, gamma=gamma, policy_ids=policy_ids)  # type: ignore[arg-type]
 
 
-def write_checkpoint(run: Any, folder: Path) -> dict[str, Any]:
+def write_checkpoint(run: RunContext, folder: Path) -> dict[str, Any]:
     """Write a run's checkpoint files into ``folder`` (being built) and return its state file's contents: the explorer
     or the population, the algorithm's own files, the reward models, the buffer and every RNG state.
 
@@ -336,7 +337,7 @@ def restore_checkpoint(
     run.source.load(checkpoint)
     if state["has_population"]:
         run.explorer = None
-        run.population = run._make_population()
+        run.population = run.make_population()
         run.population.load_members(checkpoint / "population")
     elif (checkpoint / "explorer.zip").exists():
         explorer = type(run.explorer).load(checkpoint / "explorer.zip", env=run.env, device=config.device)
@@ -374,7 +375,7 @@ def final_members_front(population: Any) -> dict[str, Any]:
     return out
 
 
-def run_results(run: Any, alignment: dict[str, Any] | None, extra: dict[str, Any]) -> dict[str, Any]:
+def run_results(run: RunContext, alignment: dict[str, Any] | None, extra: dict[str, Any]) -> dict[str, Any]:
     """A run's figures, as ``results.json`` holds them (the schema is in the user guide, "Runs, logs, results,
     resume"; undefined figures are None, never NaN, so the file is strict JSON).
 

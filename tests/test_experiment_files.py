@@ -228,7 +228,7 @@ def test_morals_stage_2_sac_uses_appendix_f_settings():
 
     from sb3_lemur.baselines.moral import MORAL
 
-    # What MORAL's runs give their SAC (LEMUR._member_kwargs asks the recipe).
+    # What MORAL's runs give their SAC (LEMUR.member_kwargs asks the recipe).
     kwargs = MORAL.RECIPES["moral"].member_kwargs(load_zoo_config("moral", CHEETAH), spaces.Box(-1, 1, (6,)))
     assert kwargs["learning_rate"] == 3e-4 and kwargs["batch_size"] == 256  # the paper's MORAL stage-2 table
     assert "critic_learning_rate" not in kwargs and "target_entropy_scale" not in kwargs

@@ -203,7 +203,7 @@ def test_every_shipped_config_builds_its_env_and_algorithm(tmp_path: Path, env_i
     config = load_zoo_config("lemur", env_id, overrides=["buffer_size:2000"])
     lemur = LEMUR(env_id, config, tmp_path / env_id, seed=0, verbose=0)
     assert lemur.learner is not None and lemur.learner.reward_dim == len(config.teachers)
-    population = lemur._make_population()
+    population = lemur.make_population()
     assert len(population.members) == config.population.pop_size
     assert type(population.members[0]).__name__ in ("SAC", "TwoRateSAC", "MemberSAC", "SACDiscrete")
 

@@ -30,6 +30,7 @@ from sb3_lemur.preferences.teachers import TeacherPanel
 from sb3_lemur.recipes import Recipe, RunPart
 from sb3_lemur.reward_models.training import FitResult
 from sb3_lemur.reward_source import PreferenceRewardSource, RewardSource, preference_source
+from sb3_lemur.run_context import RunContext
 from sb3_lemur.run_store import ALIGNMENT_KEYS
 
 # Best-permutation matching of learned components to teachers is tried for at most this many teachers (K! orders).
@@ -78,7 +79,7 @@ class WelfareRewardSource(PreferenceRewardSource):
         self.welfare_learner.join_offsets.update({k: int(v) for k, v in state.get("join_offsets", {}).items()})
 
 
-def welfare_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
+def welfare_source(lemur: RunContext, panel: TeacherPanel) -> RewardSource:
     """:class:`WelfareRewardSource` on a run (its segments are never padded: the welfare model has no absorbing state).
 
     :param lemur: the run
@@ -92,7 +93,8 @@ def welfare_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
         except ValueError as error:
             raise ConfigError(f"fpbrl.ggf_weights: {error}") from None
     source = preference_source(WelfareRewardLearner, lemur, panel, ggf_weights=weights)
-    return WelfareRewardSource(source._learner, source.queries_per_session, source.total_queries, source.refit_labels)
+    learner = source.preference_learner
+    return WelfareRewardSource(learner, source.queries_per_session, source.total_queries, source.refit_labels)
 
 
 class GGFWeights(RunPart):
@@ -107,21 +109,22 @@ class GGFWeights(RunPart):
     :param run: the FPbRL run
     """
 
-    def __init__(self, run: Any):
+    def __init__(self, run: RunContext):
         self.return_estimate = RunningReturnEstimate(len(run.active), run.config.fpbrl.return_decay)
+        assert isinstance(run.source, WelfareRewardSource)
         self.source: WelfareRewardSource = run.source
 
     def current_weight(self) -> np.ndarray:
         """lambda: the GGF weights placed worst-off first by the running return estimate J."""
         return worst_off_weights(self.return_estimate.value, self.source.welfare_learner.omega)
 
-    def after_turn(self, run: Any) -> None:
+    def after_turn(self, run: RunContext) -> None:
         population = run.population
         if isinstance(run.env.action_space, spaces.Discrete) and population is not None and population.evaluations:
             self.return_estimate.update(population.evaluations[0].learned_return)
             population.set_weight(0, self.current_weight())
 
-    def teacher_joined(self, run: Any, name: str) -> None:
+    def teacher_joined(self, run: RunContext, name: str) -> None:
         self.return_estimate.reset(len(run.active))
         if run.population is not None:
             run.population.set_weight(0, self.current_weight())
@@ -129,11 +132,11 @@ class GGFWeights(RunPart):
     def state(self) -> dict[str, Any]:
         return {"return_estimate": self.return_estimate.state_dict()}
 
-    def restore(self, run: Any, state: dict[str, Any], checkpoint: Path) -> None:
+    def restore(self, run: RunContext, state: dict[str, Any], checkpoint: Path) -> None:
         if "return_estimate" in state:
             self.return_estimate.load_state_dict(state["return_estimate"])
 
-    def fairness(self, run: Any) -> dict[str, Any]:
+    def fairness(self, run: RunContext) -> dict[str, Any]:
         """FPbRL's own figures at the last evaluation (ground truth, for reporting only), lambda, J and omega.
 
         :param run: the run
@@ -151,7 +154,7 @@ class GGFWeights(RunPart):
             "welfare_queries": self.source.welfare_learner.welfare_queries_used(),
         }
 
-    def log(self, run: Any, logger: Any) -> None:
+    def log(self, run: RunContext, logger: Any) -> None:
         fairness = self.fairness(run)
         for key in FAIRNESS_KEYS:
             if fairness[key] is not None and np.isfinite(fairness[key]):
@@ -163,7 +166,7 @@ class GGFWeights(RunPart):
             logger.record(f"fairness/return_estimate_{names[j]}", value)
         logger.record(f"reward/{WELFARE}_queries", fairness["welfare_queries"])
 
-    def results(self, run: Any) -> dict[str, Any]:
+    def results(self, run: RunContext) -> dict[str, Any]:
         matched = welfare_alignment(run, match_by_ground_truth=True)
         return {
             "fairness": self.fairness(run),
@@ -173,7 +176,7 @@ class GGFWeights(RunPart):
         }
 
 
-def welfare_alignment(run: Any, match_by_ground_truth: bool = False) -> dict[str, Any] | None:
+def welfare_alignment(run: RunContext, match_by_ground_truth: bool = False) -> dict[str, Any] | None:
     """Reward alignment of the welfare model's components with the teachers' utilities, component j read as
     teacher j's, as every method's alignment is scored (``results.json``'s ``reward_alignment``).
 
@@ -211,7 +214,7 @@ def welfare_alignment(run: Any, match_by_ground_truth: bool = False) -> dict[str
     return best
 
 
-def ggf_population(lemur: Any) -> Any:
+def ggf_population(lemur: RunContext) -> Any:
     """One policy on ``lambda . r_hat``: SB3 PPO (:class:`WelfarePPOPopulation`) on continuous actions, a MORL/D
     population of one SAC-discrete member on discrete ones, its weight set to lambda.
 

@@ -38,6 +38,7 @@ from sb3_lemur.preferences.teachers import TeacherPanel
 from sb3_lemur.recipes import Recipe, RunPart
 from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
 from sb3_lemur.reward_source import QuietRewardSource
+from sb3_lemur.run_context import RunContext
 from sb3_lemur.safe_paths import path_under
 
 ARTEFACT_DIR = "moral"  # inside the checkpoint folder
@@ -75,7 +76,7 @@ class _ActiveQueryCallback(BaseCallback):
     :param queries: its :class:`ActiveQueries`
     """
 
-    def __init__(self, run: Any, queries: ActiveQueries):
+    def __init__(self, run: RunContext, queries: ActiveQueries):
         super().__init__()
         self.run = run
         self.queries = queries
@@ -112,7 +113,7 @@ class MoralRewardSource(QuietRewardSource):
         return sum(self.queries_used().values()) < self.active_queries
 
 
-def moral_source(lemur: Any, panel: TeacherPanel) -> MoralRewardSource:
+def moral_source(lemur: RunContext, panel: TeacherPanel) -> MoralRewardSource:
     """MORAL's source: a dataset per teacher, under ``preferences/<teacher>/``.
 
     :param lemur: the run
@@ -145,12 +146,12 @@ def moral_member_kwargs(config: Any, action_space: Any) -> dict[str, Any]:
     return kwargs
 
 
-def moral_population(lemur: Any) -> MORLDPopulation:
+def moral_population(lemur: RunContext) -> MORLDPopulation:
     """One SAC (a MORL/D population of 1, no PSA, no transfer) at the posterior-mean weight.
 
     :param lemur: the MORAL run (its :class:`ActiveQueries` posterior)
     """
-    population = build_morld(lemur, single=True, kwargs=lemur._member_kwargs())
+    population = build_morld(lemur, single=True, kwargs=lemur.member_kwargs())
     population.set_weight(0, lemur.part(ActiveQueries).posterior.mean())
     return population
 
@@ -183,15 +184,16 @@ class MoralStages(RunPart):
     :raises ConfigError: when a teacher has no ground-truth weights (a person)
     """
 
-    def __init__(self, run: Any):
+    def __init__(self, run: RunContext):
         if run.ground_truth_weights(0) is None:
             raise ConfigError("MORAL's experts need each teacher's ground-truth weights: use scripted teachers")
+        assert isinstance(run.source, MoralRewardSource)
         self.obs_dim: int = run.source.obs_dim
         self.artefacts: dict[str, bytes] = {}  # checkpoint/moral/<file> -> its bytes
         self.expert_utility: dict[str, float] = {}
         self.airl_stats: dict[str, dict[str, float]] = {}
 
-    def pre_morl(self, run: Any) -> None:
+    def pre_morl(self, run: RunContext) -> None:
         """Stages 1 and 2, skipping what a restored checkpoint already holds; a checkpoint after each piece."""
         for index, name in enumerate(run.active):
             if _demo_file(name) not in self.artefacts:
@@ -205,7 +207,7 @@ class MoralStages(RunPart):
 
     # ------------------------------------------------------------------ stages 1 and 2
     @staticmethod
-    def _stage_logger(run: Any, model: BaseAlgorithm, name: str) -> None:
+    def _stage_logger(run: RunContext, model: BaseAlgorithm, name: str) -> None:
         """Log an expert's or a generator's SB3 training keys to ``run_dir/moral/<name>/`` (CSV, TensorBoard)."""
         formats = [f for f in run.log_formats if f != "stdout"]
         model.set_logger(configure(str(path_under(run.run_dir, ARTEFACT_DIR, name)), formats))
@@ -217,7 +219,7 @@ class MoralStages(RunPart):
             policy_kwargs=dict(net_arch=list(net_arch)), device=config.device, verbose=0,
         )  # fmt: skip
 
-    def _train_expert(self, run: Any, index: int, name: str) -> None:
+    def _train_expert(self, run: RunContext, index: int, name: str) -> None:
         """Train teacher ``name``'s expert on its ground-truth utility and record its demonstrations."""
         config, moral = run.config, run.config.moral
         seed = run.seed + EXPERT_SEED + index
@@ -248,7 +250,7 @@ class MoralStages(RunPart):
         if run.verbose:
             print(f"MORAL: expert {name!r} trained ({moral.expert_steps} steps), utility {self.expert_utility[name]:.3f}")
 
-    def _train_airl(self, run: Any, index: int, name: str) -> None:
+    def _train_airl(self, run: RunContext, index: int, name: str) -> None:
         """Adversarial IRL on teacher ``name``'s demonstrations; store the discriminator and its reward scale."""
         config, moral = run.config, run.config.moral
         seed = run.seed + GENERATOR_SEED + index
@@ -316,7 +318,7 @@ class MoralStages(RunPart):
         for file, data in self.artefacts.items():
             (folder / file).write_bytes(data)
 
-    def restore(self, run: Any, state: dict[str, Any], checkpoint: Path) -> None:
+    def restore(self, run: RunContext, state: dict[str, Any], checkpoint: Path) -> None:
         folder = checkpoint / ARTEFACT_DIR
         self.artefacts = {file: (folder / file).read_bytes() for file in state.get("artefacts", [])}
         self.expert_utility = dict(state.get("expert_utility", {}))
@@ -324,7 +326,7 @@ class MoralStages(RunPart):
         if self.done(run.active):
             run.reward = self.frozen_reward(run.active)
 
-    def results(self, run: Any) -> dict[str, Any]:
+    def results(self, run: RunContext) -> dict[str, Any]:
         return {"moral_expert_utility": dict(self.expert_utility), "moral_airl": dict(self.airl_stats)}
 
 
@@ -343,7 +345,7 @@ class ActiveQueries(RunPart):
     :param run: the MORAL run (its :class:`MoralRewardSource` datasets)
     """
 
-    def __init__(self, run: Any):
+    def __init__(self, run: RunContext):
         assert isinstance(run.source, MoralRewardSource)
         self.datasets = run.source.datasets
         self.posterior = self._prior(run)
@@ -352,21 +354,22 @@ class ActiveQueries(RunPart):
         self.query_sampler = UniformQuerySampler(pad_terminations=False)
 
     @staticmethod
-    def _prior(run: Any) -> BradleyTerryWeightPosterior:
+    def _prior(run: RunContext) -> BradleyTerryWeightPosterior:
         moral = run.config.moral
         return BradleyTerryWeightPosterior.from_dirichlet(
             len(run.active), moral.posterior_particles, moral.bt_beta, seed=run.seed
         )
 
-    def turn_callbacks(self, run: Any) -> list[BaseCallback]:
+    def turn_callbacks(self, run: RunContext) -> list[BaseCallback]:
         return [_ActiveQueryCallback(run, self)]
 
-    def between_turns(self, run: Any) -> None:
+    def between_turns(self, run: RunContext) -> None:
         mean = self.posterior.mean()
+        assert run.population is not None  # between two MORL turns
         if not np.allclose(run.population.weights[0], mean):
             run.population.set_weight(0, mean)  # e.g. labels stored after the checkpoint a run resumed from
 
-    def query_if_due(self, run: Any, step: int) -> None:
+    def query_if_due(self, run: RunContext, step: int) -> None:
         """Ask a query if ``query_interval`` MORL steps passed since the last one and labels are left.
 
         :param run: the run
@@ -374,10 +377,10 @@ class ActiveQueries(RunPart):
         """
         if step - (run.last_feedback_step or 0) < run.schedule.interval or not isinstance(run.reward, FrozenAIRLRewards):
             return
-        if run._budget_left() and run._segments_available():
+        if run.budget_left() and run.segments_available():
             self.ask(run, list(run.active), step)
 
-    def ask(self, run: Any, names: list[str], step: int) -> None:
+    def ask(self, run: RunContext, names: list[str], step: int) -> None:
         """One volume-removal query, asked of the teacher among ``names`` with the fewest labels (round robin).
 
         :param run: the run
@@ -400,7 +403,7 @@ class ActiveQueries(RunPart):
             self.weight_history.append((int(step), mean.tolist()))
         run.schedule.record_session(step)
 
-    def replay_labels(self, run: Any) -> None:
+    def replay_labels(self, run: RunContext) -> None:
         """Rebuild the posterior and its history from every stored label, in the order they were answered.
 
         :param run: the run (its frozen rewards)
@@ -429,19 +432,19 @@ class ActiveQueries(RunPart):
     def state(self) -> dict[str, Any]:
         return {"query_rng": self.query_rng.bit_generator.state}
 
-    def restore(self, run: Any, state: dict[str, Any], checkpoint: Path) -> None:
+    def restore(self, run: RunContext, state: dict[str, Any], checkpoint: Path) -> None:
         if state.get("query_rng") is not None:
             self.query_rng.bit_generator.state = state["query_rng"]
         if isinstance(run.reward, FrozenAIRLRewards):  # stage 2 was done (MoralStages restored the rewards)
             self.replay_labels(run)
 
-    def log(self, run: Any, logger: Any) -> None:
+    def log(self, run: RunContext, logger: Any) -> None:
         for name, value in zip(run.active, self.posterior.mean()):
             logger.record(f"moral/weight_{name}", float(value))
         logger.record("moral/posterior_ess", self.posterior.effective_sample_size())
         logger.record("moral/queries", sum(run.queries_used().values()))
 
-    def results(self, run: Any) -> dict[str, Any]:
+    def results(self, run: RunContext) -> dict[str, Any]:
         return {
             "moral_weights": self.posterior.mean().tolist(),
             "moral_weight_history": [[step, mean] for step, mean in self.weight_history],

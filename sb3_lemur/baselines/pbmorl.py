@@ -42,6 +42,7 @@ from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.reward_models.training import FitResult, PreferenceData
 from sb3_lemur.reward_source import PreferenceRewardSource, RewardSource, preference_source
+from sb3_lemur.run_context import RunContext
 
 VARIANTS = ("pbmorl_naive", "pbmorl_utilitarian")
 
@@ -94,9 +95,8 @@ class NativeObjectiveReward(TransitionReward):
         with th.no_grad():
             predictions = []
             for model in self.models:
-                x = model.features(obs, act, nxt)
                 cond = None if self.conditioning is None else self.conditioning.to(device)
-                predictions.append(model._objectives(x, cond))
+                predictions.append(model.native_objectives(obs, act, nxt, cond))
             return th.stack(predictions).mean(0).to(observations.device)
 
 
@@ -148,7 +148,7 @@ def _check_weight_conditioned(config: Any) -> None:
         raise ValueError("PbMORL's reward model is weight-conditioned: set reward_model.kind: weight_conditioned")
 
 
-def pooled_native_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
+def pooled_native_source(lemur: RunContext, panel: TeacherPanel) -> RewardSource:
     """PbMORL-naive's reward source: one weight-conditioned model over native objectives on every teacher's labels,
     conditioned at relabelling time on the mean of the teachers' anchors.
 
@@ -156,11 +156,11 @@ def pooled_native_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
     :param panel: the teachers active at step 0
     """
     _check_weight_conditioned(lemur.config)
-    anchor = np.mean([t.weights for t in lemur.config.teachers], axis=0)
+    anchor = np.mean(np.asarray([t.weights for t in lemur.config.teachers], dtype=np.float64), axis=0)
     return NativeObjectiveSource.wrap(preference_source(PbMORLNaiveLearner, lemur, panel, pooled_anchor=anchor))
 
 
-def per_teacher_native_source(lemur: Any, panel: TeacherPanel) -> RewardSource:
+def per_teacher_native_source(lemur: RunContext, panel: TeacherPanel) -> RewardSource:
     """PbMORL-utilitarian's reward source: one weight-conditioned model per teacher, averaged over native objectives.
 
     :param lemur: the run
@@ -190,7 +190,7 @@ class NativeObjectiveSource(PreferenceRewardSource):
         return learned @ anchor
 
 
-def native_objective_population(lemur: Any) -> Any:
+def native_objective_population(lemur: RunContext) -> Any:
     """MORL/D over the d native objectives on continuous actions; Envelope Q-learning on discrete ones.
 
     :param lemur: the run

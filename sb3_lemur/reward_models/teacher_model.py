@@ -308,12 +308,22 @@ class TeacherRewardModel(StandardizedTransitionInputs):
         return self.member_utilities(observations, actions, next_observations, conditioning, absorbing=absorbing).mean(0)
 
     def native_objectives(
-        self, observations: th.Tensor, actions: th.Tensor, next_observations: th.Tensor | None = None
+        self,
+        observations: th.Tensor,
+        actions: th.Tensor,
+        next_observations: th.Tensor | None = None,
+        conditioning: th.Tensor | None = None,
     ) -> th.Tensor:
-        """The weight-conditioned model's prediction of the native objective vector at the anchor, (..., d)."""
+        """The weight-conditioned model's prediction of the native objective vector, (..., d).
+
+        :param observations: (..., obs_dim)
+        :param actions: (..., action_dim)
+        :param next_observations: (..., obs_dim), where the model reads them
+        :param conditioning: the weight it is conditioned on, (..., d) or (d,); default: the anchor
+        """
         if not self.is_weight_conditioned:
             raise ValueError("an ensemble reward model predicts utilities only, not native objectives")
-        return self._objectives(self.features(observations, actions, next_observations), None)
+        return self._objectives(self.features(observations, actions, next_observations), conditioning)
 
     def sample_conditionings(self, n: int, rng: np.random.Generator, anchors: th.Tensor | None = None) -> th.Tensor:
         """Training-time conditioning weights w ~ Dirichlet(kappa * anchor), shape (n, d).
