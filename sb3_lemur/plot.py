@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from numpy.typing import ArrayLike
 
 from sb3_lemur.metrics.front import non_dominated_mask
 
@@ -154,7 +155,7 @@ def load_runs(log_dir: str | Path) -> list[Run]:
 
 
 # ---------------------------------------------------------------------- aggregation over seeds
-def _clean_curve(x: Sequence[float], y: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+def _clean_curve(x: ArrayLike, y: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Finite points sorted by x; of repeated x values the last logged one is kept."""
     x_array, y_array = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
     finite = np.isfinite(x_array) & np.isfinite(y_array)
@@ -163,7 +164,7 @@ def _clean_curve(x: Sequence[float], y: Sequence[float]) -> tuple[np.ndarray, np
     return x_unique, y_reversed[first_in_reversed]
 
 
-def common_grid(curves: Sequence[tuple[Sequence[float], Sequence[float]]], max_points: int = MAX_GRID_POINTS) -> np.ndarray:
+def common_grid(curves: Sequence[tuple[ArrayLike, ArrayLike]], max_points: int = MAX_GRID_POINTS) -> np.ndarray:
     """The x values at which to compare runs: the union of the runs' x values, or a regular grid if that is too dense.
 
     :param curves: (x, y) per run
@@ -177,7 +178,7 @@ def common_grid(curves: Sequence[tuple[Sequence[float], Sequence[float]]], max_p
 
 
 def aggregate_curves(
-    curves: Sequence[tuple[Sequence[float], Sequence[float]]], grid: Sequence[float]
+    curves: Sequence[tuple[ArrayLike, ArrayLike]], grid: ArrayLike
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean and standard error over runs of curves logged at different x values.
 

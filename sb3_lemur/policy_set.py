@@ -20,13 +20,14 @@ import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import cloudpickle
 import numpy as np
 import torch as th
 from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.type_aliases import TrainFreq
 
 from sb3_lemur.atomic_io import write_atomically
 from sb3_lemur.morld.archive import ArchiveEntry
@@ -105,10 +106,12 @@ def plain_sac(member: SAC, policy_state: dict[str, th.Tensor]) -> SAC:
     policy_kwargs = {k: v for k, v in member.policy_kwargs.items() if k != "reward_dim"}
     log_ent_coef = getattr(member, "log_ent_coef", None)
     ent_coef: Any = member.ent_coef if log_ent_coef is None else f"auto_{float(th.exp(log_ent_coef.detach()).item())}"
+    train_freq = cast(TrainFreq, member.train_freq)  # SB3 makes it a TrainFreq at setup
+    no_env: Any = None  # the model is built without an env; its spaces are set below, as SAC.load does
     model = SAC(
-        "MlpPolicy", None, learning_rate=member.learning_rate, buffer_size=1, learning_starts=member.learning_starts,
+        "MlpPolicy", no_env, learning_rate=member.learning_rate, buffer_size=1, learning_starts=member.learning_starts,
         batch_size=member.batch_size, tau=member.tau, gamma=member.gamma,
-        train_freq=(member.train_freq.frequency, member.train_freq.unit.value), gradient_steps=member.gradient_steps,
+        train_freq=(train_freq.frequency, train_freq.unit.value), gradient_steps=member.gradient_steps,
         ent_coef=ent_coef, target_entropy=member.target_entropy, policy_kwargs=policy_kwargs, device="cpu",
         _init_setup_model=False,
     )  # fmt: skip

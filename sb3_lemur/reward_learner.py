@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -32,8 +33,9 @@ def preference_data(dataset: PreferenceDataset, up_to_step: int | None = None) -
     if up_to_step is None or not np.any(dataset.steps > up_to_step):
         return data
     keep = dataset.steps <= up_to_step
-    values = (getattr(data, key) for key in data.__dataclass_fields__)
-    return type(data)(*(None if value is None else value[keep] for value in values))
+    values: dict[str, Any] = {key: getattr(data, key) for key in data.__dataclass_fields__}
+    kept: dict[str, Any] = {key: None if value is None else value[keep] for key, value in values.items()}
+    return type(data)(**kept)
 
 
 def asked_per_step(steps: np.ndarray, query_ids: np.ndarray) -> dict[int, int]:
@@ -254,7 +256,7 @@ class PreferenceRewardLearner:
         alpha = np.maximum(model.config.kappa * anchor, DIRICHLET_FLOOR)
         return self.query_rng.dirichlet(alpha, size=n_queries).astype(np.float32)
 
-    def rng_states(self) -> dict[str, dict]:
+    def rng_states(self) -> dict[str, Any]:
         """Bit-generator states of the per-teacher trainers (for checkpoints)."""
         return {name: trainer.rng.bit_generator.state for name, trainer in self.trainers.items()}
 
@@ -340,8 +342,9 @@ class PreferenceRewardLearner:
             teacher = self.panel[name]
             if is_asynchronous(teacher):
                 with teacher.lock:  # type: ignore[attr-defined]  # the labelling server appends from its own thread
-                    fields = (getattr(dataset, f, None) for f in PreferenceData.__dataclass_fields__)
-                    data = PreferenceData(*(None if x is None else np.array(x) for x in fields))
+                    fields: dict[str, Any] = {f: getattr(dataset, f, None) for f in PreferenceData.__dataclass_fields__}
+                    copies: dict[str, Any] = {f: None if x is None else np.array(x) for f, x in fields.items()}
+                    data = PreferenceData(**copies)
             else:
                 data = preference_data(dataset, up_to_step)
                 if len(data) == 0:
@@ -364,7 +367,7 @@ class PreferenceRewardLearner:
         if pending:
             first, second = (
                 SegmentBatch(
-                    *(np.stack([q.segments[side][f] for q in pending]) for f in SEGMENT_FIELDS),
+                    **{f: np.stack([q.segments[side][f] for q in pending]) for f in SEGMENT_FIELDS},
                     absorbing=np.stack([q.batch(side).absorbing_mask[0] for q in pending]),
                 )
                 for side in "01"

@@ -114,7 +114,7 @@ def write_error_line(error: BaseException, run_dir: Path) -> str:
         return error.line()
     found = _errno_of(error)
     where = Path(found.filename).parent if found is not None and found.filename else run_dir
-    name = errno.errorcode.get(found.errno, "EIO") if found is not None else "EIO"
+    name = errno.errorcode.get(found.errno, "EIO") if found is not None and found.errno is not None else "EIO"
     strerror = found.strerror if found is not None else str(error)
     free = free_bytes(where)
     return (

@@ -65,7 +65,7 @@ class LearnedReward(gym.Wrapper):
 
     def __init__(self, env: gym.Env, reward_dir: str | os.PathLike, weight: Weight | None = None, device: str = "cpu"):
         monitor = env if isinstance(env, Monitor) else None
-        target = env.env if monitor is not None else env
+        target = monitor.env if monitor is not None else env
         model = VectorRewardModel.load(
             reward_dir, _space_size(target.observation_space), _space_size(target.action_space), device=device
         )
@@ -96,7 +96,7 @@ class LearnedReward(gym.Wrapper):
             return obs, reward, terminated, truncated, info
         info["vector_reward"] = reward
         if self.weight is not None:
-            reward = float(np.dot(reward, self.weight))
+            reward = float(np.dot(np.asarray(reward), self.weight))
         return obs, reward, terminated, truncated, info
 
 

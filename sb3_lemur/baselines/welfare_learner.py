@@ -102,7 +102,7 @@ class WelfareRewardLearner(PreferenceRewardLearner):
         super().__init__(*args, **kwargs)
         self._constructing = False
         if not isinstance(self.vector_reward, WelfareVectorReward):
-            self.vector_reward = WelfareVectorReward()  # no teacher yet (an empty panel)
+            self.vector_reward = WelfareVectorReward()  # type: ignore[assignment]  # no teacher yet; one K-dim welfare reward stands where the base keeps per-teacher models
 
     def omega_for(self, k: int) -> np.ndarray:
         """(k,) the GGF weights while k teachers are active.
@@ -142,7 +142,7 @@ class WelfareRewardLearner(PreferenceRewardLearner):
         k = len(self.panel)
         omega = self.omega_for(k)
         if not isinstance(self.vector_reward, WelfareVectorReward):
-            self.vector_reward = WelfareVectorReward()
+            self.vector_reward = WelfareVectorReward()  # type: ignore[assignment]  # one K-dim welfare reward stands where the base keeps per-teacher models
         # Generators from the run seed and K, independent of the wall-clock order of earlier events.
         model_seed, trainer_seed = np.random.SeedSequence([self.seed, 2, k]).generate_state(2)
         with th.random.fork_rng(devices=[]):
@@ -157,9 +157,12 @@ class WelfareRewardLearner(PreferenceRewardLearner):
                 self.data_dir / WELFARE, WELFARE, model.obs_dim, model.action_dim, self.segment_length
             )
             self.asked_on_disk[WELFARE] = asked_on_disk(self.datasets[WELFARE])
-        self.trainers[WELFARE] = WelfareTrainer(model, np.random.default_rng(int(trainer_seed)))  # type: ignore[assignment]
+        trainer = WelfareTrainer(model, np.random.default_rng(int(trainer_seed)))  # type: ignore[arg-type]  # PreferenceTrainer's loop over a welfare model's own score
+        self.trainers[WELFARE] = trainer
         self.fitted[WELFARE] = False
-        self.vector_reward.set_model(model)
+        reward = self.vector_reward
+        assert isinstance(reward, WelfareVectorReward)  # made above
+        reward.set_model(model)
         self.join_offsets[teacher.name] = 0 if self._constructing else len(self.datasets[WELFARE])
         return model
 
@@ -221,11 +224,14 @@ class WelfareRewardLearner(PreferenceRewardLearner):
             answered += dataset.append(first[part], second[part], labels, step)
         return {WELFARE: FeedbackReport(asked=n_queries - reused, answered=answered, total=len(dataset))}
 
-    def update(self, epochs: int | None = None, teachers: list[str] | None = None) -> dict[str, FitResult]:
+    def update(
+        self, epochs: int | None = None, teachers: list[str] | None = None, up_to_step: int | None = None
+    ) -> dict[str, FitResult]:
         """Fit the welfare model on every welfare label; the vector reward's version is bumped.
 
         :param epochs: default ``config.epochs_first`` for the model's first fit, else ``config.epochs_update``
         :param teachers: unused (one model learns from every teacher)
+        :param up_to_step: unused (the welfare source fits on every welfare label, see ``WelfareRewardSource``)
         """
         if self.welfare_queries_used() == 0:
             return {}

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -28,7 +28,7 @@ class BalanceEnv(gym.Env):
     :param render_mode: unused (no rendering)
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": []}
 
     def __init__(self, render_mode: str | None = None):
         self.observation_space = spaces.Box(-2 * LIMIT, 2 * LIMIT, shape=(1,), dtype=np.float32)

@@ -52,7 +52,7 @@ class TwoGoalPointEnv(gym.Env):
     :param discrete: Discrete(9) actions instead of the velocity box
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 30}
     goal_a: ClassVar[np.ndarray] = GOAL_A
     goal_b: ClassVar[np.ndarray] = GOAL_B
     horizon: ClassVar[int] = HORIZON
@@ -73,6 +73,13 @@ class TwoGoalPointEnv(gym.Env):
         self.reward_dim = 2
         self._position = START.copy()
         self._steps = 0
+
+    def set_position(self, position: np.ndarray) -> None:
+        """Put the point at ``position`` (the clip renderer replays a stored observation this way).
+
+        :param position: (2,) the point's coordinates
+        """
+        self._position = np.asarray(position, dtype=np.float64)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Start near (0, -0.6), with uniform noise of +-0.05 per coordinate drawn from the env's ``np_random``.

@@ -45,7 +45,7 @@ def register_state_setter(env_class: type, setter: StateSetter) -> None:
 
 
 def _set_two_goal_point(env: Any, observation: np.ndarray) -> None:
-    env._position = np.asarray(observation[:2], dtype=np.float64)
+    env.set_position(observation[:2])
 
 
 def _set_mujoco(env: Any, observation: np.ndarray) -> None:

@@ -106,7 +106,7 @@ def encode_query(query_id: int, step: int, weight: np.ndarray | None, arrays: di
     """
     buffer = io.BytesIO()
     weight_array = np.zeros(0, np.float32) if weight is None else np.asarray(weight, np.float32).reshape(-1)
-    np.savez(buffer, query_id=np.int64(query_id), step=np.int64(step), weight=weight_array, **arrays)
+    np.savez(buffer, query_id=np.int64(query_id), step=np.int64(step), weight=weight_array, **arrays)  # type: ignore[arg-type]  # numpy's stub lets **arrays reach allow_pickle; the keys are segment fields
     return buffer.getvalue()
 
 

@@ -49,10 +49,11 @@ def task_for(env_id: str, settings: Any = None) -> dict[str, Any]:
     :param settings: the run's ``human`` section (its ``task`` and ``legend`` replace the shipped text when set)
     """
     task = {"title": env_id, **GENERIC, **TASKS.get(env_id, {})}
-    if settings is not None and getattr(settings, "task", ""):
-        task["description"] = settings.task
-    if settings is not None and getattr(settings, "legend", ""):
-        task["legend"] = settings.legend
+    if settings is not None:
+        if getattr(settings, "task", ""):
+            task["description"] = settings.task
+        if getattr(settings, "legend", ""):
+            task["legend"] = settings.legend
     return task
 
 

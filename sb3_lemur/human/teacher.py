@@ -89,7 +89,7 @@ class Query:
         """The side ``"0"`` or ``"1"`` as a batch of one segment (with its absorbing mask when it has one)."""
         mask = self.mask(side)
         return SegmentBatch(
-            *(self.segments[side][f][None] for f in SEGMENT_FIELDS), absorbing=None if mask is None else mask[None]
+            **{f: self.segments[side][f][None] for f in SEGMENT_FIELDS}, absorbing=None if mask is None else mask[None]
         )
 
     def mask(self, side: str) -> np.ndarray | None:

@@ -85,8 +85,7 @@ def regroup_columns(storage: RelabelingReplayBuffer, n_columns: int) -> Relabeli
     regrouped.n_envs = n_columns
     regrouped.full = length == capacity
     regrouped.pos = 0 if regrouped.full else length
-    regrouped._current_episode = np.zeros(n_columns, dtype=np.int64)
-    regrouped.start_new_episodes()
+    regrouped.start_new_episodes()  # every column starts an episode of its own
     return regrouped
 
 

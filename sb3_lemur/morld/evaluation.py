@@ -116,7 +116,8 @@ def play_episodes(
                 success = bool(success) or bool(info["success"])
             obs = next_obs
             done = terminated or truncated
-        episodes.append(Episode(*(np.stack(x) for x in (observations, actions, next_observations, natives)), success))
+        arrays = [np.stack(x) for x in (observations, actions, next_observations, natives)]
+        episodes.append(Episode(arrays[0], arrays[1], arrays[2], arrays[3], success))
     return episodes
 
 
@@ -133,7 +134,7 @@ def learned_rewards(
     native = th.as_tensor(episode.native_rewards) if reward_function.uses_ground_truth else None
     weights = th.as_tensor(member_weight, dtype=th.float32) if reward_function.depends_on_weight else None
     with th.no_grad():
-        return reward_function(*tensors, native_rewards=native, member_weights=weights).cpu().numpy()
+        return reward_function(tensors[0], tensors[1], tensors[2], native_rewards=native, member_weights=weights).cpu().numpy()
 
 
 def evaluate_member(

@@ -17,7 +17,7 @@ Each option defaults to SB3's behaviour; together they reproduce morl-baselines'
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
@@ -50,6 +50,8 @@ class VectorContinuousCritic(ContinuousCritic):
     :param args: as :class:`ContinuousCritic`
     :param kwargs: as :class:`ContinuousCritic`
     """
+
+    scalarization_weight: th.Tensor  # (m,) a registered buffer
 
     def __init__(self, *args: Any, reward_dim: int = 1, **kwargs: Any):
         super().__init__(*args, **kwargs)
@@ -148,7 +150,7 @@ class MemberSAC(TwoRateSAC):
         mo_sac_init(self.actor)
         mo_sac_init(self.critic)
         with th.no_grad():
-            self.actor.log_std.bias.fill_(MO_SAC_INITIAL_LOG_STD)  # type: ignore[union-attr]
+            cast(nn.Linear, self.actor.log_std).bias.fill_(MO_SAC_INITIAL_LOG_STD)  # a Linear layer without gSDE
         self.critic_target.load_state_dict(self.critic.state_dict())
 
     def set_reward_dim(self, reward_dim: int) -> None:
@@ -157,12 +159,14 @@ class MemberSAC(TwoRateSAC):
 
         :param reward_dim: the new m
         """
-        if not self.vector_critic or reward_dim == self.policy.reward_dim:  # type: ignore[attr-defined]
+        policy = cast(VectorCriticSACPolicy, self.policy)  # vector_critic: the policy is a VectorCriticSACPolicy
+        if not self.vector_critic or reward_dim == policy.reward_dim:
             return
-        for critic in (self.critic, self.critic_target):
-            old_m = critic.reward_dim  # type: ignore[attr-defined]
-            for q_net in critic.q_networks:  # type: ignore[attr-defined]
-                last: nn.Linear = q_net[-1]
+        critics = cast(list[VectorContinuousCritic], [self.critic, self.critic_target])
+        for critic in critics:
+            old_m = critic.reward_dim
+            for q_net in cast(list[nn.Sequential], critic.q_networks):
+                last = cast(nn.Linear, q_net[-1])
                 grown = nn.Linear(last.in_features, reward_dim).to(last.weight.device)
                 with th.no_grad():
                     grown.weight.zero_()
@@ -171,13 +175,13 @@ class MemberSAC(TwoRateSAC):
                     grown.weight[:keep] = last.weight[:keep]
                     grown.bias[:keep] = last.bias[:keep]
                 q_net[-1] = grown
-            critic.reward_dim = reward_dim  # type: ignore[attr-defined]
+            critic.reward_dim = reward_dim
             critic.scalarization_weight = th.full((reward_dim,), 1.0 / reward_dim, device=self.device)
-        self.policy.reward_dim = reward_dim  # type: ignore[attr-defined]
+        policy.reward_dim = reward_dim
         self.policy_kwargs["reward_dim"] = reward_dim
         # The critic's parameters changed: a fresh Adam over them (the actor's and temperature's are kept).
         lr = self.critic_learning_rate if self.critic_learning_rate is not None else self.lr_schedule(1)
-        self.critic.optimizer = self.policy.optimizer_class(
+        self.critic.optimizer = self.policy.optimizer_class(  # type: ignore[call-arg]  # an Adam-like class taking lr, as SB3's policies call it
             self.critic.parameters(), lr=lr, **self.policy.optimizer_kwargs
         )  # fmt: skip
         self._create_aliases()
@@ -197,14 +201,14 @@ class MemberSAC(TwoRateSAC):
             raise ValueError("member.vector_critic supports population.scalarization 'ws' only")
         tensor = th.as_tensor(np.asarray(weight, dtype=np.float32), device=self.device)
         for critic in (self.critic, self.critic_target):
-            critic.scalarization_weight.copy_(tensor)  # type: ignore[operator]
+            cast(VectorContinuousCritic, critic).scalarization_weight.copy_(tensor)  # vector_critic's critics
 
     def _entropy_step(self, log_prob: th.Tensor) -> th.Tensor:
         """One entropy-coefficient step (if it is learned); returns the coefficient to use."""
         if self.ent_coef_optimizer is None or self.log_ent_coef is None:
             return self.ent_coef_tensor
         ent_coef = th.exp(self.log_ent_coef.detach())
-        ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+        ent_coef_loss = -(self.log_ent_coef * (log_prob + float(self.target_entropy)).detach()).mean()
         self._ent_coef_losses.append(ent_coef_loss.item())
         self.ent_coef_optimizer.zero_grad()
         ent_coef_loss.backward()

@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import inspect
 import math
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.torch_layers import FlattenExtractor
+from stable_baselines3.common.type_aliases import TrainFreq
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN
 from torch import nn
 
@@ -87,7 +88,7 @@ def check_member(member: Any) -> None:
         raise ValueError("member.n_steps (n-step returns) is not supported by population.engine: batched")
     if member.lr_schedule(1.0) != member.lr_schedule(0.0):
         raise ValueError("member.learning_rate schedules are not supported by population.engine: batched: give a constant")
-    if str(member.train_freq.unit.value) != "step":
+    if str(cast(TrainFreq, member.train_freq).unit.value) != "step":  # SB3 makes it a TrainFreq at setup
         raise ValueError("member.train_freq must count steps with population.engine: batched, not episodes")
     if member.target_update_interval != 1:
         raise ValueError("member.target_update_interval must be 1 with population.engine: batched")
@@ -184,7 +185,7 @@ class StackedAdam:
         if not live:
             return
         params = [self.tensors[i] for i in live]
-        grads = [param.grad for param in params]
+        grads = [param.grad for param in params if param.grad is not None]  # every live one
         exp_avgs = [self.exp_avg[i] for i in live]
         exp_avg_sqs = [self.exp_avg_sq[i] for i in live]
         shapes = [(-1,) + (1,) * (param.dim() - 1) for param in params]
@@ -200,18 +201,30 @@ class StackedAdam:
         th._foreach_add_(params, updates)
 
 
-def _actor_sources(member: SAC) -> tuple[list[nn.Parameter], list[bool]]:
-    layers = [m for m in _mlp_plan(member.actor.latent_pi, "the actor") if isinstance(m, nn.Linear)]
+def _actor_sources(member: SAC) -> tuple[list[th.Tensor], list[bool]]:
+    layers: list[Any] = [m for m in _mlp_plan(member.actor.latent_pi, "the actor") if isinstance(m, nn.Linear)]
     layers += [member.actor.mu, member.actor.log_std]
     return [p for layer in layers for p in (layer.weight, layer.bias)], [t for _ in layers for t in (True, False)]
 
 
-def _critic_sources(critic: nn.Module) -> list[tuple[list[nn.Parameter], list[bool]]]:
+def _critic_sources(critic: Any) -> list[tuple[list[th.Tensor], list[bool]]]:
     out = []
     for q_net in critic.q_networks:
         layers = [m for m in _mlp_plan(q_net, "the critic") if isinstance(m, nn.Linear)]
         out.append(([p for layer in layers for p in (layer.weight, layer.bias)], [t for _ in layers for t in (True, False)]))
     return out
+
+
+def _log_ent_coef(member: SAC) -> th.Tensor:
+    """A member's learned log entropy coefficient (members that learn it: ``ent_coef="auto"``)."""
+    assert member.log_ent_coef is not None
+    return member.log_ent_coef
+
+
+def _ent_coef_optimizer(member: SAC) -> th.optim.Optimizer:
+    """A member's entropy-coefficient optimizer (members that learn it)."""
+    assert member.ent_coef_optimizer is not None
+    return member.ent_coef_optimizer
 
 
 class StackedSAC:
@@ -237,7 +250,7 @@ class StackedSAC:
         self.n_critics = len(first.critic.q_networks)
         self.actor_plan = _mlp_plan(first.actor.latent_pi, "the actor")
         self.critic_plan = _mlp_plan(first.critic.q_networks[0], "the critic")
-        self.action_dim = int(np.prod(first.action_space.shape))
+        self.action_dim = int(np.prod(cast(tuple[int, ...], first.action_space.shape)))  # a Box (check_member)
         self.learn_ent_coef = first.ent_coef_optimizer is not None
         self.members = members
         self._check_same_architecture()
@@ -252,7 +265,8 @@ class StackedSAC:
         self.actor_optimizer = StackedAdam(self.actor.tensors, self.n, actor_group["betas"], actor_group["eps"])
         self.critic_optimizer = StackedAdam(self.critic.tensors, self.n, critic_group["betas"], critic_group["eps"])
         self.log_ent_coef = th.zeros(self.n, device=self.device, requires_grad=True)
-        ent_group = first.ent_coef_optimizer.param_groups[0] if self.learn_ent_coef else actor_group
+        ent_optimizer = first.ent_coef_optimizer
+        ent_group = ent_optimizer.param_groups[0] if ent_optimizer is not None else actor_group
         self.ent_coef_optimizer = StackedAdam([self.log_ent_coef], self.n, ent_group["betas"], ent_group["eps"])
         self.pull()
 
@@ -276,8 +290,10 @@ class StackedSAC:
         """Copy every member's learner state and hyperparameters into the stacked tensors (after a transfer, a load)."""
         for member in self.members:
             # What SAC.train does first: the member's own learning rates (TwoRateSAC's critic rate included).
-            optimizers = [member.actor.optimizer, member.critic.optimizer]
-            member._update_learning_rate(optimizers + ([member.ent_coef_optimizer] if self.learn_ent_coef else []))
+            optimizers: list[th.optim.Optimizer] = [member.actor.optimizer, member.critic.optimizer]
+            if member.ent_coef_optimizer is not None:  # learn_ent_coef (the same for every member, checked)
+                optimizers.append(member.ent_coef_optimizer)
+            member._update_learning_rate(optimizers)
         actor_rows, critic_rows, target_rows = self._sources()
         self.actor.rebind([r for r, _ in actor_rows])
         self.critic.rebind([r for r, _ in critic_rows])
@@ -297,7 +313,7 @@ class StackedSAC:
         pieces = len(stack.sources) // self.n
         return [(g, k, param) for g in range(index * pieces, (index + 1) * pieces) for k, param in enumerate(stack.sources[g])]
 
-    def _pull_optimizer(self, stack: _Stack, optimizer: StackedAdam, sources: list[th.optim.Adam]) -> None:
+    def _pull_optimizer(self, stack: _Stack, optimizer: StackedAdam, sources: list[th.optim.Optimizer]) -> None:
         with th.no_grad():
             for index, source in enumerate(sources):
                 optimizer.lr[index] = float(source.param_groups[0]["lr"])
@@ -313,7 +329,7 @@ class StackedSAC:
                         else:
                             target[g].copy_(value.T if stack.transposed[k] else value)
 
-    def _push_optimizer(self, stack: _Stack, optimizer: StackedAdam, targets: list[th.optim.Adam]) -> None:
+    def _push_optimizer(self, stack: _Stack, optimizer: StackedAdam, targets: list[th.optim.Optimizer]) -> None:
         for index, target in enumerate(targets):
             step = th.tensor(float(optimizer.steps[index]), dtype=th.float32)
             for g, k, param in self._slots(stack, index):
@@ -331,12 +347,12 @@ class StackedSAC:
             if not self.learn_ent_coef:
                 self.fixed_ent_coef = th.cat([m.ent_coef_tensor.detach().reshape(1) for m in self.members]).to(self.device)
                 return
-            self.log_ent_coef.copy_(th.cat([m.log_ent_coef.detach().reshape(1) for m in self.members]))
+            self.log_ent_coef.copy_(th.cat([_log_ent_coef(m).detach().reshape(1) for m in self.members]))
             optimizer = self.ent_coef_optimizer
             for index, member in enumerate(self.members):
-                source = member.ent_coef_optimizer
+                source = _ent_coef_optimizer(member)
                 optimizer.lr[index] = float(source.param_groups[0]["lr"])
-                state = source.state.get(member.log_ent_coef, {})
+                state = source.state.get(_log_ent_coef(member), {})
                 optimizer.steps[index] = float(state["step"]) if "step" in state else 0.0
                 for key, target in (("exp_avg", optimizer.exp_avg[0]), ("exp_avg_sq", optimizer.exp_avg_sq[0])):
                     target[index] = state[key].reshape(()) if key in state else 0.0
@@ -347,11 +363,12 @@ class StackedSAC:
         optimizer = self.ent_coef_optimizer
         with th.no_grad():
             for index, member in enumerate(self.members):
-                member.log_ent_coef.copy_(self.log_ent_coef[index].reshape(member.log_ent_coef.shape))
-                member.ent_coef_optimizer.state[member.log_ent_coef] = {
+                log_ent_coef = _log_ent_coef(member)
+                log_ent_coef.copy_(self.log_ent_coef[index].reshape(log_ent_coef.shape))
+                _ent_coef_optimizer(member).state[log_ent_coef] = {
                     "step": th.tensor(float(optimizer.steps[index]), dtype=th.float32),
-                    "exp_avg": optimizer.exp_avg[0][index].reshape(member.log_ent_coef.shape).clone(),
-                    "exp_avg_sq": optimizer.exp_avg_sq[0][index].reshape(member.log_ent_coef.shape).clone(),
+                    "exp_avg": optimizer.exp_avg[0][index].reshape(log_ent_coef.shape).clone(),
+                    "exp_avg_sq": optimizer.exp_avg_sq[0][index].reshape(log_ent_coef.shape).clone(),
                 }
 
     def push(self) -> None:

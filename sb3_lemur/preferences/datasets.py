@@ -519,8 +519,8 @@ class PreferenceDataset:
                 mask[: self._size] = self._absorbing[side][: self._size]
             self._absorbing[side] = mask
         for attribute, dtype in (("_labels", np.float32), ("_steps", np.int64), ("_query_ids", np.int64)):
-            grown = np.empty(capacity, dtype=dtype)
-            grown[: self._size] = getattr(self, attribute)[: self._size]
+            column = np.empty(capacity, dtype=dtype)
+            column[: self._size] = getattr(self, attribute)[: self._size]
             setattr(self, attribute, grown)
         grown_weights = np.empty((capacity, self.weight_dim), dtype=np.float32)
         grown_weights[: self._size] = self._weights[: self._size]

@@ -47,7 +47,8 @@ class PreferenceData:
     @classmethod
     def from_dataset(cls, dataset: object) -> PreferenceData:
         """Take the arrays of a ``PreferenceDataset`` (or anything with the same attributes; ``weights`` optional)."""
-        return cls(*(getattr(dataset, name, None) for name in cls.__dataclass_fields__))
+        arrays: dict[str, Any] = {name: getattr(dataset, name, None) for name in cls.__dataclass_fields__}
+        return cls(**arrays)
 
     def absorbing_masks(self) -> tuple[np.ndarray, np.ndarray]:
         """(N, H) bool masks of both sides' absorbing steps (all False where none were given)."""
@@ -73,9 +74,9 @@ class PreferenceData:
         :param parts: the pieces
         :param dim: d, the number of native objectives (for the weights)
         """
-        arrays = [np.concatenate([getattr(p, f) for p in parts]) for f in list(cls.__dataclass_fields__)[:7]]
-        masks = [np.concatenate([p.absorbing_masks()[side] for p in parts]) for side in (0, 1)]
-        return cls(*arrays, *masks, weights=np.concatenate([p.label_weights(dim) for p in parts]))
+        arrays = {f: np.concatenate([getattr(p, f) for p in parts]) for f in list(cls.__dataclass_fields__)[:7]}
+        masks = {f"absorbing{side}": np.concatenate([p.absorbing_masks()[side] for p in parts]) for side in (0, 1)}
+        return cls(**arrays, **masks, weights=np.concatenate([p.label_weights(dim) for p in parts]))
 
 
 @dataclass
@@ -173,14 +174,16 @@ class PreferenceTrainer:
         :param query_weights: (B, d) the weights the labels were given at, or None
         """
         model = self.model
+        cond: th.Tensor | None
+        projection: th.Tensor | None
         if query_weights is not None:
             cond = projection = query_weights
         else:
             cond = model.sample_conditionings(len(first[0]), self.rng, anchors) if model.is_weight_conditioned else None
             projection = anchors
         return (
-            model.segment_returns(*first[:3], cond, projection, absorbing=first[3]),
-            model.segment_returns(*second[:3], cond, projection, absorbing=second[3]),
+            model.segment_returns(first[0], first[1], first[2], cond, projection, absorbing=first[3]),
+            model.segment_returns(second[0], second[1], second[2], cond, projection, absorbing=second[3]),
         )
 
     def _query_weights(self, data: PreferenceData, anchors: np.ndarray | None) -> th.Tensor | None:
