@@ -521,7 +521,7 @@ class PreferenceDataset:
         for attribute, dtype in (("_labels", np.float32), ("_steps", np.int64), ("_query_ids", np.int64)):
             column = np.empty(capacity, dtype=dtype)
             column[: self._size] = getattr(self, attribute)[: self._size]
-            setattr(self, attribute, grown)
+            setattr(self, attribute, column)
         grown_weights = np.empty((capacity, self.weight_dim), dtype=np.float32)
         grown_weights[: self._size] = self._weights[: self._size]
         self._weights = grown_weights
