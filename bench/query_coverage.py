@@ -57,7 +57,7 @@ from sb3_lemur.preferences import ScriptedTeacher, TeacherPanel
 from sb3_lemur.preferences.query_sampling import make_query_sampler, query_source_kwargs
 from sb3_lemur.preferences.segments import chronological_positions
 from sb3_lemur.reward_learner import PreferenceRewardLearner
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))

@@ -31,7 +31,7 @@ from sb3_lemur.metrics import per_state_correlations
 from sb3_lemur.preferences import ScriptedTeacher, TeacherPanel
 from sb3_lemur.preferences.query_sampling import make_query_sampler
 from sb3_lemur.reward_learner import PreferenceRewardLearner
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 
 # The zoo configs' teachers; reward learning rates of the paper's Appendix E.
 PAPER_TEACHERS = {

@@ -41,7 +41,7 @@ from sb3_lemur.preferences import ScriptedTeacher, TeacherPanel
 from sb3_lemur.preferences.query_sampling import UniformQuerySampler
 from sb3_lemur.preferences.segments import episode_ends, gather_segments, valid_segment_starts
 from sb3_lemur.reward_learner import PreferenceRewardLearner
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 
 TEACHERS = {"mo-hopper-v5": {"A": [0.8, 0.1, 0.1], "B": [0.3, 0.5, 0.2]}}  # zoo_configs/lemur.yml
 ACTION_SCALES = (0.0, 0.1, 0.3, 1.0)

@@ -13,7 +13,7 @@ from pydantic import model_validator
 from pydantic_core import ArgsKwargs
 
 from sb3_lemur.human.settings import HumanConfig
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.safe_paths import UnsafeNameError, check_name
 from sb3_lemur.scalarization import check_weight
 from sb3_lemur.sections import ConfigError, section, unknown_key_message

@@ -20,7 +20,7 @@ from sb3_lemur.env_util import collect_random, make_vec_env
 from sb3_lemur.metrics import per_state_correlations
 from sb3_lemur.preferences import ScriptedTeacher, TeacherPanel
 from sb3_lemur.reward_learner import PreferenceRewardLearner
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 
 DEMO_TEACHERS = {
     "mo-two-goal-point-v0": {"A": [0.8, 0.2], "B": [0.2, 0.8]},

@@ -33,7 +33,7 @@ from sb3_lemur.exploration import explorer_of_config, pretrain
 from sb3_lemur.human.labelling import serve_labelling
 from sb3_lemur.human.teacher import HumanTeacher
 from sb3_lemur.morld.batched import check_batched_engine
-from sb3_lemur.morld.front import morl_progress
+from sb3_lemur.morld.reporting import morl_progress
 from sb3_lemur.policy_set import policy_model, write_policy_set
 from sb3_lemur.populations import Population, closest_member, front_table, morld_population
 from sb3_lemur.preferences.schedule import FeedbackSchedule
@@ -493,8 +493,8 @@ class LEMUR:
 
     def replay_archive(self) -> dict[str, Any]:
         """Every archived policy re-played on fresh episodes (``population.archive_episodes`` each): their learned
-        returns, their true teacher returns with scripted teachers, the front's metrics (cached until the archive or
-        the reward changes; see :meth:`FrontReporter.evaluate_archive <sb3_lemur.morld.front.FrontReporter.evaluate_archive>`).
+        returns, their true teacher returns with scripted teachers, the front's metrics (cached until the archive or the
+        reward changes; see :meth:`FrontReporter.evaluate_archive <sb3_lemur.morld.reporting.FrontReporter.evaluate_archive>`).
         """
         if self.population is None:
             return {}

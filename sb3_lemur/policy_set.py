@@ -195,7 +195,7 @@ def write_policy_set(
     :param run_dir: the run directory
     :param member: a member of the population (class, spaces, hyperparameters of the zips)
     :param entries: the archive's entries
-    :param replay: the archive's re-play (:meth:`~sb3_lemur.morld.front.FrontReporter.evaluate_archive`), or {}
+    :param replay: the archive's re-play (:meth:`~sb3_lemur.morld.reporting.FrontReporter.evaluate_archive`), or {}
     :param info: run facts for the table (env, algo, teacher names, ...)
     :return: the folder
     """

@@ -10,7 +10,7 @@ import torch as th
 
 from sb3_lemur.preferences.teachers import Teacher
 from sb3_lemur.reward_learner import PreferenceRewardLearner, asked_per_step, preference_data
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.reward_models.training import FitResult, PreferenceData, PreferenceTrainer
 from sb3_lemur.safe_paths import check_name

@@ -2,7 +2,7 @@
 factories that build one from a run: MORL/D over the m learned utilities, or a single policy at the simplex centre.
 
 The baselines bring their own factories (Envelope Q-learning, FPbRL's PPO, MORAL's posterior-weighted SAC); all of
-them report their front through one :class:`~sb3_lemur.morld.front.FrontReporter`.
+them report their front through one :class:`~sb3_lemur.morld.reporting.FrontReporter`.
 """
 
 from __future__ import annotations

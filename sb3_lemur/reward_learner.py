@@ -16,7 +16,7 @@ from sb3_lemur.preferences.datasets import SEGMENT_FIELDS, PreferenceDataset
 from sb3_lemur.preferences.query_sampling import QuerySampler, UniformQuerySampler
 from sb3_lemur.preferences.segments import EpisodeStore, SegmentBatch
 from sb3_lemur.preferences.teachers import Teacher, TeacherPanel, ask_teacher
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import DIRICHLET_FLOOR, TeacherRewardModel
 from sb3_lemur.reward_models.training import FitResult, PreferenceData, PreferenceTrainer
 from sb3_lemur.reward_models.vector_reward import VectorRewardModel, load_teacher_model, save_teacher_model

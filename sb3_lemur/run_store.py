@@ -380,7 +380,7 @@ def run_results(run: RunContext, alignment: dict[str, Any] | None, extra: dict[s
     resume"; undefined figures are None, never NaN, so the file is strict JSON).
 
     The headline ``front`` and ``hypervolume`` (and the other front figures) are the Pareto archive's, re-played on
-    fresh episodes (:meth:`~sb3_lemur.morld.front.FrontReporter.evaluate_archive`); ``final_members`` holds the final
+    fresh episodes (:meth:`~sb3_lemur.morld.reporting.FrontReporter.evaluate_archive`); ``final_members`` holds the final
     members' front. ``front_set`` says which set the headline is (``"final_members"`` only when the archive is empty)
     and ``front_returns`` whether its returns are true teacher returns or learned ones (human teachers).
 

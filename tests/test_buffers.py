@@ -16,7 +16,7 @@ from sb3_lemur.buffers import MemberBufferView, RelabelingReplayBuffer
 from sb3_lemur.env_util import make_vec_env
 from sb3_lemur.envs import TWO_GOAL_POINT_ID
 from sb3_lemur.envs.two_goal_point import GOAL_A, GOAL_B
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.reward_models.vector_reward import VectorRewardModel
 

@@ -25,7 +25,7 @@ from sb3_lemur.preferences.datasets import PreferenceDataset
 from sb3_lemur.preferences.query_sampling import EntropyQuerySampler
 from sb3_lemur.preferences.segments import SegmentBatch
 from sb3_lemur.preferences.teachers import ScriptedTeacher, TeacherPanel
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.training import PreferenceData
 
 ENV_ID = "mo-two-goal-point-v0"

@@ -16,7 +16,7 @@ from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.config import load_zoo_config
 from sb3_lemur.env_util import make_vec_env
 from sb3_lemur.preferences.teachers import ScriptedTeacher, TeacherPanel
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 
 ENV_ID = "mo-two-goal-point-v0"

@@ -17,7 +17,7 @@ from sb3_lemur.preferences.datasets import PreferenceDataset
 from sb3_lemur.preferences.query_sampling import UniformQuerySampler
 from sb3_lemur.preferences.segments import SegmentBatch, chronological_positions, sample_segments, valid_segment_starts
 from sb3_lemur.reward_learner import PreferenceRewardLearner
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.reward_models.vector_reward import VectorRewardModel
 

@@ -25,7 +25,7 @@ from sb3_lemur.config import (
     register_section,
     registered_sections,
 )
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.sections import section
 from sb3_lemur.train import build_parser, setup
 from sb3_lemur.train import main as train_main

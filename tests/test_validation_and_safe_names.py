@@ -14,7 +14,7 @@ from sb3_lemur.evaluate import main as evaluate_main
 from sb3_lemur.experiment import ExperimentError, load_experiment
 from sb3_lemur.lemur import LEMUR
 from sb3_lemur.preferences.teachers import ScriptedTeacher
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.reward_models.vector_reward import VectorRewardModel
 from sb3_lemur.safe_paths import UnsafeNameError, check_name, path_under

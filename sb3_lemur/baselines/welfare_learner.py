@@ -21,7 +21,7 @@ from sb3_lemur.preferences.datasets import PreferenceDataset
 from sb3_lemur.preferences.segments import EpisodeStore, SegmentBatch
 from sb3_lemur.preferences.teachers import EQUAL, PREFERS_FIRST, PREFERS_SECOND, Teacher
 from sb3_lemur.reward_learner import FeedbackReport, PreferenceRewardLearner, asked_on_disk
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.training import FitResult, PreferenceData
 
 WELFARE = WELFARE_TEACHER

@@ -18,7 +18,7 @@ from gymnasium import spaces
 from sb3_lemur.atomic_io import torch_save_atomically
 from sb3_lemur.baselines.ggf import ggf, ggf_weights
 from sb3_lemur.reward_models.base import TransitionReward
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import StandardizedTransitionInputs, build_mlp, space_dims
 from sb3_lemur.reward_models.training import PreferenceTrainer
 

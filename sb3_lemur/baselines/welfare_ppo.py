@@ -27,7 +27,7 @@ from sb3_lemur.baselines.ggf import RunningReturnEstimate
 from sb3_lemur.baselines.settings import PPOConfig
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.morld.archive import ParetoArchive
-from sb3_lemur.morld.front import FrontReporter, PopulationBase
+from sb3_lemur.morld.reporting import FrontReporter, PopulationBase
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.scalarization import check_weight
 
@@ -160,7 +160,7 @@ def ppo_batch_size(config: PPOConfig, n_envs: int) -> int:
 
 class WelfarePPOPopulation(PopulationBase):
     """A population of one SB3 PPO member on ``lambda . r_hat`` (FPbRL on continuous actions): ``weights`` is (1, K),
-    lambda; evaluation, reports and logs are the shared :class:`~sb3_lemur.morld.front.FrontReporter`'s, checkpoints
+    lambda; evaluation, reports and logs are the shared :class:`~sb3_lemur.morld.reporting.FrontReporter`'s, checkpoints
     have :class:`~sb3_lemur.morld.population.MORLDPopulation`'s files (no PSA, no transfer: there is one member).
 
     Each turn runs PPO for at least ``steps`` env steps; PPO collects whole rollouts, so a turn may overshoot by up to

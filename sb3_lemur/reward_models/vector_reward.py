@@ -11,7 +11,7 @@ import torch as th
 
 from sb3_lemur.atomic_io import torch_save_atomically, write_atomically
 from sb3_lemur.reward_models.base import TransitionReward
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.safe_paths import path_under
 
