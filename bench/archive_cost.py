@@ -34,7 +34,7 @@ from sb3_lemur.morld.archive import ArchiveEntry
 from sb3_lemur.morld.evaluation import play_episodes
 from sb3_lemur.morld.members import make_member
 from sb3_lemur.policy_set import plain_sac
-from sb3_lemur.populations import member_kwargs
+from sb3_lemur.recipes import member_kwargs
 from sb3_lemur.train import main as train_main
 
 

@@ -33,13 +33,12 @@ from sb3_lemur.exploration import explorer_of_config, pretrain
 from sb3_lemur.human.labelling import serve_labelling
 from sb3_lemur.human.teacher import HumanTeacher
 from sb3_lemur.morld.batched import check_batched_engine
-from sb3_lemur.morld.reporting import morl_progress
 from sb3_lemur.policy_set import policy_model, write_policy_set
-from sb3_lemur.populations import Population, closest_member, front_table, morld_population
+from sb3_lemur.populations import Population, closest_member, front_table, morl_progress
 from sb3_lemur.preferences.schedule import FeedbackSchedule
 from sb3_lemur.preferences.segments import valid_segment_starts
 from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
-from sb3_lemur.recipes import CORE_RECIPES, Recipe, RunPart
+from sb3_lemur.recipes import CORE_RECIPES, Recipe, RunPart, morld_population
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_source import GroundTruthRewardSource, RewardSource, fit_summary, log_feedback
 from sb3_lemur.run_store import (

@@ -1,25 +1,36 @@
-"""The population part of a recipe (Algorithm 1's MORL/D box): the protocol LEMUR's loop trains through, and the core
-factories that build one from a run: MORL/D over the m learned utilities, or a single policy at the simplex centre.
+"""The population part of a recipe (Algorithm 1's MORL/D box): the protocol LEMUR's loop trains through, the base every
+population shares (:class:`PopulationBase`: counters, weights, storages and one
+:class:`~sb3_lemur.morld.reporting.FrontReporter`), the MORL stage's progress bar, and what a run reads of a population
+(its front table, the member closest to a weight).
 
-The baselines bring their own factories (Envelope Q-learning, FPbRL's PPO, MORAL's posterior-weighted SAC); all of
-them report their front through one :class:`~sb3_lemur.morld.reporting.FrontReporter`.
+The factories that build a population from a run are recipe parts (:mod:`sb3_lemur.recipes` for LEMUR's own: MORL/D
+or a single policy; the baselines bring theirs: Envelope Q-learning, FPbRL's PPO, MORAL's posterior-weighted SAC).
 """
 
 from __future__ import annotations
 
 import os
-from typing import Any, Protocol
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import TYPE_CHECKING, Any, Protocol
 
+import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import Logger
+from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_lemur.buffers import RelabelingReplayBuffer
-from sb3_lemur.env_util import make_vec_env
-from sb3_lemur.morld.archive import ParetoArchive
-from sb3_lemur.morld.batched import BatchedMORLDPopulation
-from sb3_lemur.morld.evaluation import MemberEvaluation
-from sb3_lemur.morld.population import MORLDPopulation
+from sb3_lemur.delegation import Delegated
 from sb3_lemur.reward_models.base import TransitionReward
+
+if TYPE_CHECKING:  # the population modules import this one: these are annotations only
+    from sb3_lemur.morld.archive import ParetoArchive
+    from sb3_lemur.morld.evaluation import MemberEvaluation
+    from sb3_lemur.morld.reporting import FrontReporter
+    from sb3_lemur.run_context import RunContext
 from sb3_lemur.run_context import RunContext
 
 
@@ -80,73 +91,195 @@ class PopulationFactory(Protocol):
         """
 
 
-def member_kwargs(config: Any, action_space: Any) -> dict[str, Any]:
-    """SB3 keyword arguments of every SAC member, from the config's ``member`` section.
+class PopulationBase:
+    """What every population has: the env, the reward, N weights, counters, the storage list, and one
+    :class:`FrontReporter` (whose reporting attributes it shows as its own, :class:`~sb3_lemur.delegation.Delegated`).
 
-    :param config: the run's configuration
-    :param action_space: the env's action space (MO-SAC's options apply to continuous actions only)
+    :param env: the training VecEnv
+    :param reward_function: the m-dim reward the members optimise
+    :param front: the front reporter
+    :param pop_size: N (members, or evaluation points of one weight-conditioned learner)
+    :param exchange_every: env steps per turn
+    :param seed: run seed
+    :param verbose: 0 or 1
     """
-    member = config.member
-    kwargs: dict[str, Any] = dict(
-        learning_rate=member.learning_rate, batch_size=member.batch_size, tau=member.tau,
-        learning_starts=member.learning_starts,
-        train_freq=member.train_freq, gradient_steps=member.gradient_steps, policy_kwargs=dict(net_arch=member.net_arch),
-        device=config.device,
-    )  # fmt: skip
-    if not hasattr(action_space, "n"):
-        if member.critic_learning_rate is not None:
-            kwargs["critic_learning_rate"] = member.critic_learning_rate
-        kwargs.update(
-            ent_coef_learning_rate=member.ent_coef_learning_rate, actor_update_freq=member.actor_update_freq,
-            vector_critic=member.vector_critic, network_init=member.network_init,
-        )  # fmt: skip
-    if member.target_entropy_scale is not None:
-        kwargs["target_entropy_scale"] = member.target_entropy_scale
-        kwargs["target_entropy_convention"] = member.target_entropy_convention
-    return kwargs
+
+    teacher_weights = Delegated[np.ndarray | None](
+        "front", "(n_teachers, d) ground-truth teacher weights, for reporting only.", writable=True
+    )
+    teacher_names = Delegated[list[str]]("front", "Names of the teachers, for log keys.", writable=True)
+    objective_names = Delegated[list[str]]("front", "Names of the m reward components, for log keys.", writable=True)
+    ref_point = Delegated[np.ndarray | None](
+        "front", "Hypervolume reference point of the ground-truth teacher returns.", writable=True
+    )
+    evaluations = Delegated["list[MemberEvaluation]"]("front", "The members' last evaluations.", writable=True)
+    archive = Delegated["ParetoArchive"]("front", "The Pareto archive of evaluated policies.", writable=True)
+    on_log = Delegated[Callable[[Logger], None] | None](
+        "front", "A function adding keys to each evaluation's log record.", writable=True
+    )
+    logger = Delegated[Logger]("front", "The population's SB3 logger.", writable=True)
+    eval_env = Delegated[gym.Env]("front", "The evaluation env.", writable=True)
+    eval_episodes = Delegated[int]("front", "Deterministic episodes per member evaluation.", writable=True)
+    gamma = Delegated[float]("front", "Discount of the members and of the discounted figures.", writable=True)
+
+    def __init__(
+        self, env: VecEnv, reward_function: TransitionReward, front: FrontReporter, pop_size: int, exchange_every: int,
+        seed: int = 0, verbose: int = 0,
+    ):  # fmt: skip
+        if pop_size < 1:
+            raise ValueError(f"pop_size must be >= 1, got {pop_size}")
+        if exchange_every < 1:
+            raise ValueError(f"exchange_every must be >= 1, got {exchange_every}")
+        self.env = env
+        self.reward_function = reward_function
+        self.m = reward_function.reward_dim
+        self.front = front
+        self.pop_size = pop_size
+        self.exchange_every = exchange_every
+        self.seed = seed
+        self.verbose = verbose
+        self.num_timesteps = 0
+        self.current_member = 0
+        self.iteration = 0
+        self.train_seconds = 0.0
+        self.members: list[Any] = []
+        self.storages: list[RelabelingReplayBuffer] = []
+        self.weights = np.zeros((pop_size, self.m), dtype=np.float32)
+
+    @property
+    def timings(self) -> dict[str, float]:
+        """Seconds spent training and evaluating."""
+        return {"train_seconds": self.train_seconds, "eval_seconds": self.front.eval_seconds}
+
+    @property
+    def storage(self) -> RelabelingReplayBuffer:
+        """The shared storage (the first one without sharing)."""
+        return self.storages[0]
+
+    def _make_logger(self, name: str | None) -> Logger:
+        return self.front.make_logger(name)
+
+    def relabel_all(self) -> None:
+        """Recompute every storage's stale reward cache now."""
+        for storage in self.storages:
+            storage.relabel_all()
+
+    def rewards_updated(self, relabel_all: bool) -> None:
+        """The reward models were refitted; relabel every stored transition now if ``relabel_all``.
+
+        :param relabel_all: recompute every stale cached reward now instead of at sample time
+        """
+        if relabel_all:
+            self.relabel_all()
+
+    def evaluate(self) -> list[MemberEvaluation]:
+        """Evaluate every member; offer each to the Pareto archive (on discounted learned returns, as MORL/D)."""
+        return self.front.evaluate(self.members, self.weights, self.reward_function, self.num_timesteps, self.iteration)
+
+    def learned_front(self) -> np.ndarray:
+        """(N, m) members' discounted learned returns at the last evaluation."""
+        return self.front.learned_front()
+
+    def evaluate_archive(self, episodes: int | None = None) -> dict[str, Any]:
+        """Ground-truth teacher returns of every archived policy, with their front metrics (see
+        :meth:`FrontReporter.evaluate_archive`).
+
+        :param episodes: deterministic episodes per archived policy (default: ``eval_episodes``)
+        """
+        if not self.members:
+            return {}
+        return self.front.evaluate_archive(self.members[0], self.reward_function, episodes)
+
+    def report(self) -> dict[str, Any]:
+        """The last evaluation as plain numbers: ground-truth front and its metrics (when teacher weights are known)."""
+        return self.front.report(self.weights, self.num_timesteps)
+
+    def log(self) -> None:
+        """Record the last evaluation through the SB3 logger and dump it."""
+        self.front.log(self.weights, self.num_timesteps, self.iteration)
+
+    def learn(self, total_timesteps: int, callback: BaseCallback | None = None, progress_bar: bool = False) -> PopulationBase:
+        """Train for ``total_timesteps`` more environment steps (over all members).
+
+        :param total_timesteps: environment steps to add
+        :param callback: SB3 callback passed to every member's ``learn``
+        :param progress_bar: show one progress bar for the population (tqdm / rich)
+        """
+        target = self.num_timesteps + int(total_timesteps)
+        bar = None
+        callbacks: list[BaseCallback] = [] if callback is None else [callback]
+        if progress_bar:
+            from tqdm.rich import tqdm
+
+            bar = tqdm(total=int(total_timesteps), desc="MORL/D")
+            callbacks.append(PopulationProgress(bar))
+        try:
+            while self.num_timesteps < target:
+                if not self.train_turn(min(self.exchange_every, target - self.num_timesteps), CallbackList(callbacks)):
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+        return self
+
+    def train_turn(self, steps: int, callback: BaseCallback | None = None) -> bool:
+        """One turn of ``steps`` env steps, then evaluation and logging; False if a callback asked to stop."""
+        raise NotImplementedError
+
+    def _single_learner_turn(self, learner: BaseAlgorithm, steps: int, callback: BaseCallback | None = None) -> bool:
+        """A turn of a population that is one learner (Envelope's network, FPbRL's PPO): it collects and trains for
+        ``steps`` env steps, then the members are evaluated and the record logged.
+
+        :param learner: the SB3 algorithm
+        :param steps: env steps
+        :param callback: SB3 callback for its ``learn``
+        :return: False if a callback asked to stop
+        """
+        start = time.perf_counter()
+        before = learner.num_timesteps
+        learner.learn(steps, callback=callback, reset_num_timesteps=False, progress_bar=False)
+        collected = learner.num_timesteps - before
+        self.num_timesteps += collected
+        self.train_seconds += time.perf_counter() - start
+        if collected < steps:  # a callback stopped the turn: the next call finishes it
+            return False
+        self.evaluate()
+        self.iteration += 1
+        self.log()
+        return collected >= steps
 
 
-def build_morld(lemur: RunContext, single: bool, kwargs: dict[str, Any] | None = None) -> MORLDPopulation:
-    """A MORL/D population on the run's buffer and reward (the batched engine when the config asks for it).
+class PopulationProgress(BaseCallback):
+    """Advances one progress bar over the whole population's environment steps."""
 
-    :param lemur: the run
-    :param single: one member at the simplex centre, no PSA, no transfer (a single policy on the mean utility)
-    :param kwargs: the members' SB3 keyword arguments (default: :func:`member_kwargs`)
+    def __init__(self, bar: Any) -> None:
+        super().__init__()
+        self.bar = bar
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        return True
+
+
+@contextmanager
+def morl_progress(show: bool, done: int, target: int) -> Iterator[list[BaseCallback]]:
+    """A progress bar over a run's MORL stage, as the callbacks to add to every turn's (none when not shown or when
+    nothing is left to do); closed on exit.
+
+    :param show: whether to show it
+    :param done: MORL-stage env steps done
+    :param target: MORL-stage env steps in total
     """
-    config, pop = lemur.config, lemur.config.population
-    population_class: type[MORLDPopulation] = MORLDPopulation
-    env = lemur.env
-    if pop.engine == "batched":
-        # One env per member, seeded from the run seed (member i's env: seed + 1000 + i).
-        population_class = BatchedMORLDPopulation
-        env = make_vec_env(lemur.env_id, 1 if single else pop.pop_size, seed=lemur.seed + 1000, env_kwargs=config.env_kwargs)
-    return population_class(
-        env, lemur.reward, lemur.eval_env, pop_size=1 if single else pop.pop_size, storage=lemur.buffer,
-        exchange_every=pop.exchange_every, update_passes=pop.update_passes, neighborhood_size=pop.neighborhood_size,
-        weight_adaptation=None if single else pop.weight_adaptation, delta=pop.delta,
-        transfer=pop.transfer and not single, transfer_rule=pop.transfer_rule, shared_buffer=pop.shared_buffer,
-        weight_init="mean" if single else "spread", objective_names=lemur.objective_names(),
-        relabel=pop.relabel, scalarization=pop.scalarization, eval_episodes=config.eval_episodes, gamma=config.member.gamma,
-        teacher_weights=lemur.ground_truth_weights(0), teacher_names=list(lemur.active), ref_point=lemur.active_ref_point(),
-        member_kwargs=member_kwargs(config, lemur.env.action_space) if kwargs is None else kwargs, seed=lemur.seed,
-        log_dir=lemur.run_dir, log_formats=lemur.log_formats, verbose=lemur.verbose,
-    )  # fmt: skip
+    if not show or done >= target:
+        yield []
+        return
+    from tqdm.rich import tqdm
 
-
-def morld_population(lemur: RunContext) -> MORLDPopulation:
-    """LEMUR's population: MORL/D over the m learned utilities (PSA, transfer, ``population.pop_size`` members).
-
-    :param lemur: the run
-    """
-    return build_morld(lemur, single=False)
-
-
-def single_policy_population(lemur: RunContext) -> MORLDPopulation:
-    """One SAC on the arithmetic mean of the learned utilities (the Utilitarian and Naive baselines' optimiser).
-
-    :param lemur: the run
-    """
-    return build_morld(lemur, single=True)
+    bar = tqdm(total=target, initial=done, desc="LEMUR MORL/D")
+    try:
+        yield [PopulationProgress(bar)]
+    finally:
+        bar.close()
 
 
 def front_table(population: Population) -> list[dict[str, Any]]:
@@ -185,6 +318,6 @@ def closest_member(population: Population, weight: np.ndarray | None = None) -> 
 
 
 __all__ = [
-    "Population", "PopulationFactory", "build_morld", "closest_member", "front_table", "member_kwargs", "morld_population",
-    "single_policy_population",
+    "Population", "PopulationBase", "PopulationFactory", "PopulationProgress", "closest_member", "front_table",
+    "morl_progress",
 ]  # fmt: skip

@@ -1,6 +1,7 @@
 """Recipes: an algorithm as an assembly of parts (a reward source, a population, the run parts of its own outer loop, its
-config section), and the recipes of LEMUR's own pipeline (LEMUR, the Oracle, Utilitarian, Naive), which are made of
-core parts only.
+config section), the core parts' factories (per-teacher, pooled and ground-truth reward sources; MORL/D and
+single-policy populations, their SAC members' keyword arguments), and the recipes of LEMUR's own pipeline (LEMUR, the
+Oracle, Utilitarian, Naive), which are made of core parts only.
 
 The registry of every algorithm, the baselines' recipes included, is :mod:`sb3_lemur.algorithms`, above the core.
 """
@@ -15,8 +16,11 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_lemur.env_util import make_vec_env
+from sb3_lemur.morld.batched import BatchedMORLDPopulation
+from sb3_lemur.morld.population import MORLDPopulation
 from sb3_lemur.pooled_learner import PooledRewardLearner
-from sb3_lemur.populations import PopulationFactory, member_kwargs, morld_population, single_policy_population
+from sb3_lemur.populations import PopulationFactory
 from sb3_lemur.preferences.teachers import TeacherPanel
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_source import GroundTruthRewardSource, RewardSource, preference_source
@@ -24,6 +28,75 @@ from sb3_lemur.run_context import RunContext
 from sb3_lemur.run_store import front_alignment
 
 RewardSourceFactory = Callable[[RunContext, TeacherPanel], RewardSource]
+
+
+def member_kwargs(config: Any, action_space: Any) -> dict[str, Any]:
+    """SB3 keyword arguments of every SAC member, from the config's ``member`` section.
+
+    :param config: the run's configuration
+    :param action_space: the env's action space (MO-SAC's options apply to continuous actions only)
+    """
+    member = config.member
+    kwargs: dict[str, Any] = dict(
+        learning_rate=member.learning_rate, batch_size=member.batch_size, tau=member.tau,
+        learning_starts=member.learning_starts,
+        train_freq=member.train_freq, gradient_steps=member.gradient_steps, policy_kwargs=dict(net_arch=member.net_arch),
+        device=config.device,
+    )  # fmt: skip
+    if not hasattr(action_space, "n"):
+        if member.critic_learning_rate is not None:
+            kwargs["critic_learning_rate"] = member.critic_learning_rate
+        kwargs.update(
+            ent_coef_learning_rate=member.ent_coef_learning_rate, actor_update_freq=member.actor_update_freq,
+            vector_critic=member.vector_critic, network_init=member.network_init,
+        )  # fmt: skip
+    if member.target_entropy_scale is not None:
+        kwargs["target_entropy_scale"] = member.target_entropy_scale
+        kwargs["target_entropy_convention"] = member.target_entropy_convention
+    return kwargs
+
+
+def build_morld(lemur: RunContext, single: bool, kwargs: dict[str, Any] | None = None) -> MORLDPopulation:
+    """A MORL/D population on the run's buffer and reward (the batched engine when the config asks for it).
+
+    :param lemur: the run
+    :param single: one member at the simplex centre, no PSA, no transfer (a single policy on the mean utility)
+    :param kwargs: the members' SB3 keyword arguments (default: :func:`member_kwargs`)
+    """
+    config, pop = lemur.config, lemur.config.population
+    population_class: type[MORLDPopulation] = MORLDPopulation
+    env = lemur.env
+    if pop.engine == "batched":
+        # One env per member, seeded from the run seed (member i's env: seed + 1000 + i).
+        population_class = BatchedMORLDPopulation
+        env = make_vec_env(lemur.env_id, 1 if single else pop.pop_size, seed=lemur.seed + 1000, env_kwargs=config.env_kwargs)
+    return population_class(
+        env, lemur.reward, lemur.eval_env, pop_size=1 if single else pop.pop_size, storage=lemur.buffer,
+        exchange_every=pop.exchange_every, update_passes=pop.update_passes, neighborhood_size=pop.neighborhood_size,
+        weight_adaptation=None if single else pop.weight_adaptation, delta=pop.delta,
+        transfer=pop.transfer and not single, transfer_rule=pop.transfer_rule, shared_buffer=pop.shared_buffer,
+        weight_init="mean" if single else "spread", objective_names=lemur.objective_names(),
+        relabel=pop.relabel, scalarization=pop.scalarization, eval_episodes=config.eval_episodes, gamma=config.member.gamma,
+        teacher_weights=lemur.ground_truth_weights(0), teacher_names=list(lemur.active), ref_point=lemur.active_ref_point(),
+        member_kwargs=member_kwargs(config, lemur.env.action_space) if kwargs is None else kwargs, seed=lemur.seed,
+        log_dir=lemur.run_dir, log_formats=lemur.log_formats, verbose=lemur.verbose,
+    )  # fmt: skip
+
+
+def morld_population(lemur: RunContext) -> MORLDPopulation:
+    """LEMUR's population: MORL/D over the m learned utilities (PSA, transfer, ``population.pop_size`` members).
+
+    :param lemur: the run
+    """
+    return build_morld(lemur, single=False)
+
+
+def single_policy_population(lemur: RunContext) -> MORLDPopulation:
+    """One SAC on the arithmetic mean of the learned utilities (the Utilitarian and Naive baselines' optimiser).
+
+    :param lemur: the run
+    """
+    return build_morld(lemur, single=True)
 
 
 class RunPart:
@@ -201,9 +274,13 @@ __all__ = [
     "RewardSourceFactory",
     "RunPart",
     "RunPartFactory",
+    "build_morld",
     "default_feedback_interval",
     "front_alignment_of",
     "ground_truth_source",
+    "member_kwargs",
+    "morld_population",
     "per_teacher_source",
     "pooled_source",
+    "single_policy_population",
 ]

@@ -350,7 +350,7 @@ def test_the_labelling_server_stops_only_once_the_answer_being_stored_is_on_disk
 
 def test_a_single_learner_turn_cut_short_is_left_unfinished_and_the_next_call_finishes_it() -> None:
     """Envelope's and FPbRL's populations (one SB3 learner): a turn a callback stopped is not evaluated or logged."""
-    from sb3_lemur.morld.reporting import PopulationBase
+    from sb3_lemur.populations import PopulationBase
 
     class Learner:  # collects at most 30 env steps per learn, as if a callback stopped it there
         num_timesteps = 0

@@ -24,10 +24,9 @@ from sb3_lemur.lemur import LEMUR
 from sb3_lemur.metrics.alignment import reward_alignment
 from sb3_lemur.morld.evaluation import learned_rewards
 from sb3_lemur.morld.population import MORLDPopulation
-from sb3_lemur.populations import member_kwargs
 from sb3_lemur.preferences.segments import EpisodeStore, valid_segment_starts
 from sb3_lemur.preferences.teachers import TeacherPanel
-from sb3_lemur.recipes import Recipe, RunPart
+from sb3_lemur.recipes import Recipe, RunPart, member_kwargs
 from sb3_lemur.reward_models.training import FitResult
 from sb3_lemur.reward_source import PreferenceRewardSource, RewardSource, preference_source
 from sb3_lemur.run_context import RunContext

@@ -30,12 +30,11 @@ from sb3_lemur.env_util import make_mo_env, make_vec_env
 from sb3_lemur.lemur import LEMUR
 from sb3_lemur.morld.members import make_member
 from sb3_lemur.morld.population import MORLDPopulation
-from sb3_lemur.populations import build_morld, member_kwargs
 from sb3_lemur.preferences.datasets import PreferenceDataset
 from sb3_lemur.preferences.query_sampling import UniformQuerySampler
 from sb3_lemur.preferences.segments import SegmentBatch
 from sb3_lemur.preferences.teachers import TeacherPanel
-from sb3_lemur.recipes import Recipe, RunPart
+from sb3_lemur.recipes import Recipe, RunPart, build_morld, member_kwargs
 from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
 from sb3_lemur.reward_source import QuietRewardSource
 from sb3_lemur.run_context import RunContext

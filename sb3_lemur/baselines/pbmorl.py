@@ -34,9 +34,8 @@ from gymnasium import spaces
 
 from sb3_lemur.lemur import LEMUR
 from sb3_lemur.pooled_learner import POOLED, PooledRewardLearner
-from sb3_lemur.populations import morld_population
 from sb3_lemur.preferences.teachers import TeacherPanel
-from sb3_lemur.recipes import Recipe
+from sb3_lemur.recipes import Recipe, morld_population
 from sb3_lemur.reward_learner import PreferenceRewardLearner, preference_data
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel

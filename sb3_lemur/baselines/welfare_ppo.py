@@ -27,7 +27,8 @@ from sb3_lemur.baselines.ggf import RunningReturnEstimate
 from sb3_lemur.baselines.settings import PPOConfig
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.morld.archive import ParetoArchive
-from sb3_lemur.morld.reporting import FrontReporter, PopulationBase
+from sb3_lemur.morld.reporting import FrontReporter
+from sb3_lemur.populations import PopulationBase
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.scalarization import check_weight
 

@@ -20,8 +20,9 @@ from sb3_lemur.atomic_io import torch_save_atomically, write_atomically
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.morld.archive import ParetoArchive
 from sb3_lemur.morld.members import learner_state, load_learner_state, make_member
-from sb3_lemur.morld.reporting import FrontReporter, PopulationBase, PopulationProgress
+from sb3_lemur.morld.reporting import FrontReporter
 from sb3_lemur.morld.weights import initial_weights, neighborhoods, psa_weight
+from sb3_lemur.populations import PopulationBase, PopulationProgress
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.scalarization import check_weight
 

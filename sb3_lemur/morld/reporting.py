@@ -1,6 +1,6 @@
 """The front reporter every population composes (Algorithm 1's evaluation): evaluate the members, offer them to the
-Pareto archive, report the ground-truth front and its metrics, log it; and :class:`PopulationBase`, the counters and
-the reporter that MORL/D, Envelope and PPO populations share.
+Pareto archive, report the ground-truth front and its metrics, log it (the populations' shared base is
+:class:`~sb3_lemur.populations.PopulationBase`).
 """
 
 from __future__ import annotations
@@ -8,19 +8,14 @@ from __future__ import annotations
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
-from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.csv_logging import ResumableCSVOutputFormat
 from sb3_lemur.metrics.front import discounted_return, non_dominated_mask
 from sb3_lemur.morld.archive import ParetoArchive
@@ -28,39 +23,6 @@ from sb3_lemur.morld.evaluation import MemberEvaluation, evaluate_member, front_
 from sb3_lemur.reward_models.base import TransitionReward
 
 REPORTED_KEYS = ("hypervolume", "hypervolume_discounted", "sparsity", "eum", "cardinality", "success_rate")
-
-
-class PopulationProgress(BaseCallback):
-    """Advances one progress bar over the whole population's environment steps."""
-
-    def __init__(self, bar: Any) -> None:
-        super().__init__()
-        self.bar = bar
-
-    def _on_step(self) -> bool:
-        self.bar.update(self.training_env.num_envs)
-        return True
-
-
-@contextmanager
-def morl_progress(show: bool, done: int, target: int) -> Iterator[list[BaseCallback]]:
-    """A progress bar over a run's MORL stage, as the callbacks to add to every turn's (none when not shown or when
-    nothing is left to do); closed on exit.
-
-    :param show: whether to show it
-    :param done: MORL-stage env steps done
-    :param target: MORL-stage env steps in total
-    """
-    if not show or done >= target:
-        yield []
-        return
-    from tqdm.rich import tqdm
-
-    bar = tqdm(total=target, initial=done, desc="LEMUR MORL/D")
-    try:
-        yield [PopulationProgress(bar)]
-    finally:
-        bar.close()
 
 
 class FrontReporter:
@@ -324,161 +286,4 @@ class FrontReporter:
         logger.dump(num_timesteps)
 
 
-def _forward(name: str, doc: str) -> property:
-    """A read-write attribute of the population that lives on its front reporter."""
-    return property(lambda self: getattr(self.front, name), lambda self, value: setattr(self.front, name, value), doc=doc)
-
-
-class PopulationBase:
-    """What every population has: the env, the reward, N weights, counters, the storage list, and one
-    :class:`FrontReporter` (whose reporting attributes it exposes as its own).
-
-    :param env: the training VecEnv
-    :param reward_function: the m-dim reward the members optimise
-    :param front: the front reporter
-    :param pop_size: N (members, or evaluation points of one weight-conditioned learner)
-    :param exchange_every: env steps per turn
-    :param seed: run seed
-    :param verbose: 0 or 1
-    """
-
-    teacher_weights = _forward("teacher_weights", "(n_teachers, d) ground-truth teacher weights, for reporting only")
-    teacher_names = _forward("teacher_names", "names of the teachers, for log keys")
-    objective_names = _forward("objective_names", "names of the m reward components, for log keys")
-    ref_point = _forward("ref_point", "hypervolume reference point of the ground-truth teacher returns")
-    evaluations = _forward("evaluations", "the members' last evaluations")
-    archive = _forward("archive", "the Pareto archive of evaluated policies")
-    on_log = _forward("on_log", "a function adding keys to each evaluation's log record")
-    logger = _forward("logger", "the population's SB3 logger")
-    eval_env = _forward("eval_env", "the evaluation env")
-    eval_episodes = _forward("eval_episodes", "deterministic episodes per member evaluation")
-    gamma = _forward("gamma", "discount of the members and of the discounted figures")
-
-    def __init__(
-        self, env: VecEnv, reward_function: TransitionReward, front: FrontReporter, pop_size: int, exchange_every: int,
-        seed: int = 0, verbose: int = 0,
-    ):  # fmt: skip
-        if pop_size < 1:
-            raise ValueError(f"pop_size must be >= 1, got {pop_size}")
-        if exchange_every < 1:
-            raise ValueError(f"exchange_every must be >= 1, got {exchange_every}")
-        self.env = env
-        self.reward_function = reward_function
-        self.m = reward_function.reward_dim
-        self.front = front
-        self.pop_size = pop_size
-        self.exchange_every = exchange_every
-        self.seed = seed
-        self.verbose = verbose
-        self.num_timesteps = 0
-        self.current_member = 0
-        self.iteration = 0
-        self.train_seconds = 0.0
-        self.members: list[Any] = []
-        self.storages: list[RelabelingReplayBuffer] = []
-        self.weights = np.zeros((pop_size, self.m), dtype=np.float32)
-
-    @property
-    def timings(self) -> dict[str, float]:
-        """Seconds spent training and evaluating."""
-        return {"train_seconds": self.train_seconds, "eval_seconds": self.front.eval_seconds}
-
-    @property
-    def storage(self) -> RelabelingReplayBuffer:
-        """The shared storage (the first one without sharing)."""
-        return self.storages[0]
-
-    def _make_logger(self, name: str | None) -> Logger:
-        return self.front.make_logger(name)
-
-    def relabel_all(self) -> None:
-        """Recompute every storage's stale reward cache now."""
-        for storage in self.storages:
-            storage.relabel_all()
-
-    def rewards_updated(self, relabel_all: bool) -> None:
-        """The reward models were refitted; relabel every stored transition now if ``relabel_all``.
-
-        :param relabel_all: recompute every stale cached reward now instead of at sample time
-        """
-        if relabel_all:
-            self.relabel_all()
-
-    def evaluate(self) -> list[MemberEvaluation]:
-        """Evaluate every member; offer each to the Pareto archive (on discounted learned returns, as MORL/D)."""
-        return self.front.evaluate(self.members, self.weights, self.reward_function, self.num_timesteps, self.iteration)
-
-    def learned_front(self) -> np.ndarray:
-        """(N, m) members' discounted learned returns at the last evaluation."""
-        return self.front.learned_front()
-
-    def evaluate_archive(self, episodes: int | None = None) -> dict[str, Any]:
-        """Ground-truth teacher returns of every archived policy, with their front metrics (see
-        :meth:`FrontReporter.evaluate_archive`).
-
-        :param episodes: deterministic episodes per archived policy (default: ``eval_episodes``)
-        """
-        if not self.members:
-            return {}
-        return self.front.evaluate_archive(self.members[0], self.reward_function, episodes)
-
-    def report(self) -> dict[str, Any]:
-        """The last evaluation as plain numbers: ground-truth front and its metrics (when teacher weights are known)."""
-        return self.front.report(self.weights, self.num_timesteps)
-
-    def log(self) -> None:
-        """Record the last evaluation through the SB3 logger and dump it."""
-        self.front.log(self.weights, self.num_timesteps, self.iteration)
-
-    def learn(self, total_timesteps: int, callback: BaseCallback | None = None, progress_bar: bool = False) -> PopulationBase:
-        """Train for ``total_timesteps`` more environment steps (over all members).
-
-        :param total_timesteps: environment steps to add
-        :param callback: SB3 callback passed to every member's ``learn``
-        :param progress_bar: show one progress bar for the population (tqdm / rich)
-        """
-        target = self.num_timesteps + int(total_timesteps)
-        bar = None
-        callbacks: list[BaseCallback] = [] if callback is None else [callback]
-        if progress_bar:
-            from tqdm.rich import tqdm
-
-            bar = tqdm(total=int(total_timesteps), desc="MORL/D")
-            callbacks.append(PopulationProgress(bar))
-        try:
-            while self.num_timesteps < target:
-                if not self.train_turn(min(self.exchange_every, target - self.num_timesteps), CallbackList(callbacks)):
-                    break
-        finally:
-            if bar is not None:
-                bar.close()
-        return self
-
-    def train_turn(self, steps: int, callback: BaseCallback | None = None) -> bool:
-        """One turn of ``steps`` env steps, then evaluation and logging; False if a callback asked to stop."""
-        raise NotImplementedError
-
-    def _single_learner_turn(self, learner: BaseAlgorithm, steps: int, callback: BaseCallback | None = None) -> bool:
-        """A turn of a population that is one learner (Envelope's network, FPbRL's PPO): it collects and trains for
-        ``steps`` env steps, then the members are evaluated and the record logged.
-
-        :param learner: the SB3 algorithm
-        :param steps: env steps
-        :param callback: SB3 callback for its ``learn``
-        :return: False if a callback asked to stop
-        """
-        start = time.perf_counter()
-        before = learner.num_timesteps
-        learner.learn(steps, callback=callback, reset_num_timesteps=False, progress_bar=False)
-        collected = learner.num_timesteps - before
-        self.num_timesteps += collected
-        self.train_seconds += time.perf_counter() - start
-        if collected < steps:  # a callback stopped the turn: the next call finishes it
-            return False
-        self.evaluate()
-        self.iteration += 1
-        self.log()
-        return collected >= steps
-
-
-__all__ = ["FrontReporter", "PopulationBase", "PopulationProgress", "morl_progress"]
+__all__ = ["FrontReporter"]

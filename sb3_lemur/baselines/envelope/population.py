@@ -22,8 +22,9 @@ from sb3_lemur.baselines.envelope.policies import check_discrete
 from sb3_lemur.baselines.settings import EnvelopeConfig
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.morld.archive import ParetoArchive
-from sb3_lemur.morld.reporting import FrontReporter, PopulationBase
+from sb3_lemur.morld.reporting import FrontReporter
 from sb3_lemur.morld.weights import initial_weights
+from sb3_lemur.populations import PopulationBase
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.scalarization import check_weight
 
@@ -69,7 +70,7 @@ class EnvelopePopulation(PopulationBase):
     LEMUR's loop drives it like a :class:`MORLDPopulation`: ``train_turn`` lets the Envelope algorithm collect and train
     ``steps`` env steps on the shared buffer, then evaluates every *member* (the network acting with one of the
     ``pop_size`` fixed, evenly spread weights) and logs; ``report``, ``log``, ``evaluate`` and ``learn`` are the
-    shared :class:`~sb3_lemur.morld.reporting.PopulationBase`'s. There is no PSA and no transfer: the weights never move,
+    shared :class:`~sb3_lemur.populations.PopulationBase`'s. There is no PSA and no transfer: the weights never move,
     and one weight-conditioned network learns them all.
 
     :param env: training VecEnv (Discrete actions) of an MO env wrapped in ``LinearReward``
