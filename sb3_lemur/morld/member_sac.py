@@ -21,6 +21,7 @@ from typing import Any, cast
 
 import numpy as np
 import torch as th
+from stable_baselines3 import SAC
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
@@ -28,8 +29,6 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 from torch.nn import functional as F
-
-from sb3_lemur.morld.members import TwoRateSAC
 
 NETWORK_INITS = ("sb3", "mo_sac")
 MO_SAC_INITIAL_LOG_STD = -1.5
@@ -41,6 +40,26 @@ def mo_sac_init(module: nn.Module) -> None:
         if isinstance(layer, nn.Linear):
             nn.init.orthogonal_(layer.weight, gain=1.0)
             nn.init.zeros_(layer.bias)
+
+
+class TwoRateSAC(SAC):
+    """SB3 ``SAC`` with a separate critic (Q) learning rate, as the paper's tables give one for the policy and one for Q.
+
+    ``learning_rate`` drives the actor and the entropy coefficient, ``critic_learning_rate`` the critics; without it,
+    this is plain SAC.
+
+    :param critic_learning_rate: constant Q learning rate, or None to use ``learning_rate``
+    """
+
+    def __init__(self, *args: Any, critic_learning_rate: float | None = None, **kwargs: Any):
+        self.critic_learning_rate = critic_learning_rate
+        super().__init__(*args, **kwargs)
+
+    def _update_learning_rate(self, optimizers: Any) -> None:
+        super()._update_learning_rate(optimizers)
+        if self.critic_learning_rate is not None:
+            for group in self.critic.optimizer.param_groups:
+                group["lr"] = self.critic_learning_rate
 
 
 class VectorContinuousCritic(ContinuousCritic):

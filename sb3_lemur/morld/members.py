@@ -14,6 +14,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_lemur.morld.member_sac import MEMBER_SAC_OPTIONS, MemberSAC, TwoRateSAC, uses_member_sac
 from sb3_lemur.morld.sac_discrete import SACDiscrete
 
 SAC_FOR_DISCRETE_MESSAGE = (
@@ -108,8 +109,6 @@ def make_member(
         :class:`~sb3_lemur.morld.member_sac.MemberSAC`
     :raises ValueError: for an action space no member supports, or ``SAC`` forced on a Discrete space
     """
-    from sb3_lemur.morld.member_sac import MEMBER_SAC_OPTIONS, MemberSAC, uses_member_sac
-
     forced_sac = member_class is not None and issubclass(member_class, SAC)
     space = check_sac_action_space(env, allow_discrete=not forced_sac)
     critic_learning_rate = sac_kwargs.pop("critic_learning_rate", None)
@@ -204,23 +203,3 @@ def load_learner_state(model: OffPolicyAlgorithm, state: dict[str, Any]) -> None
         optimizer = _resolve(model, path)
         if optimizer is not None and state[path] is not None:
             optimizer.load_state_dict(copy.deepcopy(state[path]))
-
-
-class TwoRateSAC(SAC):
-    """SB3 ``SAC`` with a separate critic (Q) learning rate, as the paper's tables give one for the policy and one for Q.
-
-    ``learning_rate`` drives the actor and the entropy coefficient, ``critic_learning_rate`` the critics; without it,
-    this is plain SAC.
-
-    :param critic_learning_rate: constant Q learning rate, or None to use ``learning_rate``
-    """
-
-    def __init__(self, *args: Any, critic_learning_rate: float | None = None, **kwargs: Any):
-        self.critic_learning_rate = critic_learning_rate
-        super().__init__(*args, **kwargs)
-
-    def _update_learning_rate(self, optimizers: Any) -> None:
-        super()._update_learning_rate(optimizers)
-        if self.critic_learning_rate is not None:
-            for group in self.critic.optimizer.param_groups:
-                group["lr"] = self.critic_learning_rate

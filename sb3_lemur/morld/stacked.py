@@ -16,8 +16,7 @@ from stable_baselines3.common.type_aliases import TrainFreq
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN
 from torch import nn
 
-from sb3_lemur.morld.member_sac import MemberSAC
-from sb3_lemur.morld.members import TwoRateSAC
+from sb3_lemur.morld.member_sac import MemberSAC, TwoRateSAC
 
 CONTINUOUS_ONLY_MESSAGE = (
     "population.engine: batched supports continuous actions only (SAC members); {space} needs population.engine: sequential"
