@@ -1,7 +1,7 @@
 """sb3-lemur: LEMUR for Stable-Baselines3, multi-objective RL from the preferences of several teachers."""
 
-import sb3_lemur.baselines  # noqa: F401  (registers the baselines' config sections: envelope, ppo, fpbrl, moral)
 import sb3_lemur.envs  # noqa: F401  (registers mo-two-goal-point-v0 and mo-metaworld-drawer-close-v3)
+from sb3_lemur.algorithms import ALGOS, BASELINE_SECTIONS, load_run, make_algorithm
 from sb3_lemur.buffers import MemberBufferView, RelabelingReplayBuffer
 from sb3_lemur.config import LemurConfig, load_zoo_config
 from sb3_lemur.lemur import LEMUR
@@ -13,6 +13,8 @@ from sb3_lemur.reward_models import GroundTruthTeacherReward, RewardModelConfig,
 __version__ = "0.1.0"
 
 __all__ = [
+    "ALGOS",
+    "BASELINE_SECTIONS",
     "LEMUR",
     "GroundTruthTeacherReward",
     "LemurConfig",
@@ -29,6 +31,8 @@ __all__ = [
     "TeacherRewardModel",
     "VectorRewardModel",
     "WeightSchedule",
+    "load_run",
     "load_zoo_config",
+    "make_algorithm",
     "make_member",
 ]

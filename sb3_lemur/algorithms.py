@@ -17,7 +17,8 @@ from typing import Any, NamedTuple
 from sb3_lemur.baselines.fpbrl import FPbRL
 from sb3_lemur.baselines.moral import MORAL
 from sb3_lemur.baselines.pbmorl import PbMORL
-from sb3_lemur.config import ConfigError
+from sb3_lemur.baselines.settings import EnvelopeConfig, FPbRLConfig, MORALConfig, PPOConfig
+from sb3_lemur.config import ConfigError, register_section
 from sb3_lemur.lemur import LEMUR
 from sb3_lemur.recipes import Recipe
 from sb3_lemur.run_store import RunStore
@@ -33,6 +34,12 @@ class Algorithm(NamedTuple):
     runner: type[LEMUR]
     recipe: Recipe
 
+
+#: The baselines' config sections, by key (the core's config knows only its own sections): registered here, with the
+#: algorithms that read them, so that every config block may hold them once the registry is imported.
+BASELINE_SECTIONS: dict[str, type] = {"envelope": EnvelopeConfig, "ppo": PPOConfig, "fpbrl": FPbRLConfig, "moral": MORALConfig}
+for _name, _model in BASELINE_SECTIONS.items():
+    register_section(_name, _model)
 
 RUNNERS: tuple[type[LEMUR], ...] = (LEMUR, PbMORL, FPbRL, MORAL)
 ALGORITHMS: dict[str, Algorithm] = {
@@ -105,4 +112,14 @@ def load_run(run_dir: str | os.PathLike, log_formats: list[str] | None = None, v
     return algorithm_class(algo).load(Path(run_dir), log_formats=log_formats, verbose=verbose)
 
 
-__all__ = ["ALGORITHMS", "ALGOS", "Algorithm", "algorithm", "algorithm_class", "load_run", "make_algorithm", "run_algo"]
+__all__ = [
+    "ALGORITHMS",
+    "ALGOS",
+    "BASELINE_SECTIONS",
+    "Algorithm",
+    "algorithm",
+    "algorithm_class",
+    "load_run",
+    "make_algorithm",
+    "run_algo",
+]

@@ -25,7 +25,6 @@ from typing import Any
 import torch as th
 import yaml
 
-import sb3_lemur.baselines  # noqa: F401  (an entry point: the baselines' config sections are registered before parsing)
 from sb3_lemur.algorithms import ALGOS, algorithm_class, load_run
 from sb3_lemur.atomic_io import write_atomically
 from sb3_lemur.config import ConfigError, available_algos, load_zoo_config, parse_config, saved_run_config

@@ -10,7 +10,6 @@ from types import ModuleType
 
 import pytest
 
-import sb3_lemur.baselines  # noqa: F401  (registers the baselines' sections)
 from sb3_lemur.config import LemurConfig, TeacherConfig, registered_sections
 
 EXTENSION = Path(__file__).resolve().parents[1] / "docs" / "_ext" / "config_reference.py"

@@ -24,7 +24,6 @@ _ROLE = re.compile(r":\w+:`(~?)([^`]+)`")
 
 def sections() -> list[tuple[str, type]]:
     """(key prefix, section class) for the top level of a block, its teacher entries and every registered section."""
-    import sb3_lemur.baselines  # noqa: F401  (registers the baselines' sections)
     from sb3_lemur.config import LemurConfig, TeacherConfig, registered_sections
 
     return [("", LemurConfig), ("teachers", TeacherConfig), *registered_sections().items()]

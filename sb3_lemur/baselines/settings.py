@@ -2,15 +2,14 @@
 
 Defaults are the paper's (Appendix F, tables "Hyperparameters for the PbMORL and FPbRL baselines" and the two MORAL
 tables) where it gives them; every other default is our choice and says so. They live here, apart from the algorithms,
-and each registers itself with :func:`sb3_lemur.config.register_section` when this module is imported (the core
-never imports a baseline: whatever loads a config that may hold these sections imports :mod:`sb3_lemur.baselines`).
+and the registry of algorithms registers them (:data:`sb3_lemur.algorithms.BASELINE_SECTIONS`, with
+:func:`sb3_lemur.config.register_section`): the core never imports a baseline.
 """
 
 from __future__ import annotations
 
 from dataclasses import field
 
-from sb3_lemur.config import register_section
 from sb3_lemur.sections import section
 
 
@@ -189,8 +188,5 @@ class MORALConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"moral.{name} must be > 0, got {getattr(self, name)}")
 
-
-for _name, _model in (("envelope", EnvelopeConfig), ("ppo", PPOConfig), ("fpbrl", FPbRLConfig), ("moral", MORALConfig)):
-    register_section(_name, _model)
 
 __all__ = ["EnvelopeConfig", "FPbRLConfig", "MORALConfig", "PPOConfig"]
