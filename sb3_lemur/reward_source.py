@@ -2,13 +2,14 @@
 
 A reward source turns the teachers' feedback into a :class:`~sb3_lemur.reward_models.base.TransitionReward`: one
 preference-trained model per teacher (LEMUR), one pooled model over every teacher's labels (Naive), or the teachers'
-ground-truth utilities (the Oracle, which asks nothing). LEMUR's loop sees only the :class:`RewardSource` protocol.
+ground-truth utilities (the Oracle, which asks nothing). LEMUR's loop sees only :class:`RewardSource`, the base class
+whose defaults a source that asks nothing keeps (:class:`QuietRewardSource`).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
@@ -32,26 +33,31 @@ def fit_summary(fit: FitResult) -> dict[str, Any]:
     }  # fmt: skip
 
 
-class RewardSource(Protocol):
-    """What LEMUR's loop asks of a reward source.
+class RewardSource:
+    """What LEMUR's loop asks of a reward source, each with its trivial default: a source that asks no teacher, learns
+    nothing and has no reward yet. A source overrides what it does.
 
     ``reward`` is the vector reward the members optimise (None until the source has one, e.g. MORAL's before AIRL);
     ``learner`` the preference learner behind it (None where nothing is learned from preferences); ``last_fit`` the
     summaries of the latest fits, per model, for the logs.
     """
 
-    learner: PreferenceRewardLearner | None
-    last_fit: dict[str, dict[str, Any]]
+    learner: PreferenceRewardLearner | None = None
+
+    def __init__(self) -> None:
+        self.last_fit: dict[str, dict[str, Any]] = {}
 
     @property
     def reward(self) -> Any:
         """The vector reward the members optimise (None until there is one)."""
+        return None
 
     def objective_names(self, active: list[str]) -> list[str]:
         """Names of the reward's components, for log keys.
 
         :param active: the active teachers, in order
         """
+        return list(active)
 
     def learned_utility(self, learned: np.ndarray, index: int, anchor: np.ndarray) -> np.ndarray:
         """Teacher ``index``'s learned utility along an episode, from the learned vector reward (T, reward_dim).
@@ -60,6 +66,7 @@ class RewardSource(Protocol):
         :param index: the teacher's position among the active ones
         :param anchor: (d,) its anchor
         """
+        return learned[:, index]
 
     def add_teacher(self, teacher: Teacher, truth: np.ndarray | None) -> None:
         """A teacher joins: one more component (or one more dataset of a pooled model).
@@ -79,12 +86,14 @@ class RewardSource(Protocol):
 
         :param up_to_step: count only earlier labels (a restarted run replaying its past)
         """
+        return {}
 
     def budget_left(self, step: int) -> bool:
         """Whether any teacher has queries left at ``step``.
 
         :param step: the MORL step
         """
+        return False
 
     def feedback(self, names: list[str], step: int, store: EpisodeStore) -> dict[str, FitResult]:
         """One feedback session at ``step``: ask the due queries, then refit.
@@ -94,6 +103,7 @@ class RewardSource(Protocol):
         :param store: where segments are cut from
         :return: the fits made (empty when no model changed)
         """
+        return {}
 
     def refit_asynchronous(self, step: int, active: list[str]) -> dict[str, FitResult]:
         """Between MORL turns: refit the models of teachers who answer later (people) that got enough new labels.
@@ -101,9 +111,11 @@ class RewardSource(Protocol):
         :param step: the MORL step
         :param active: the active teachers
         """
+        return {}
 
     def state(self) -> dict[str, Any]:
         """JSON-able counters of the source, saved in the checkpoint's state file."""
+        return {}
 
     def load_state(self, state: dict[str, Any]) -> None:
         """Restore what :meth:`state` returned.
@@ -125,6 +137,7 @@ class RewardSource(Protocol):
 
     def rng_state(self) -> dict[str, Any]:
         """The random generators' states (query sampling, minibatch order), for ``rng.pkl``."""
+        return {"query": None, "trainers": {}}
 
     def set_rng_state(self, state: dict[str, Any]) -> None:
         """Restore what :meth:`rng_state` returned.
@@ -133,7 +146,7 @@ class RewardSource(Protocol):
         """
 
 
-class PreferenceRewardSource:
+class PreferenceRewardSource(RewardSource):
     """Reward models learned from the teachers' preferences: one per teacher (LEMUR), or one pooled model (Naive), as
     the wrapped learner decides.
 
@@ -150,11 +163,11 @@ class PreferenceRewardSource:
     """
 
     def __init__(self, learner: PreferenceRewardLearner, queries_per_session: int, total_queries: int, refit_labels: int):
+        super().__init__()
         self.learner: PreferenceRewardLearner | None = learner
         self.queries_per_session = queries_per_session
         self.total_queries = total_queries
         self.refit_labels = refit_labels
-        self.last_fit: dict[str, dict[str, Any]] = {}
 
     @property
     def reward(self) -> Any:
@@ -176,9 +189,6 @@ class PreferenceRewardSource:
 
     def add_teacher(self, teacher: Teacher, truth: np.ndarray | None) -> None:
         self.preference_learner.add_teacher(teacher)
-
-    def follow_teachers(self, truth: np.ndarray | None) -> None:
-        pass  # the learner is not told of a teacher's change of mind
 
     def queries_used(self, up_to_step: int | None = None) -> dict[str, int]:
         return self.preference_learner.queries_used(up_to_step=up_to_step)
@@ -218,12 +228,6 @@ class PreferenceRewardSource:
         self.last_fit.update({n: {"loss": f.loss, "accuracy": f.accuracy, "queries": f.n_queries} for n, f in fits.items()})
         return fits
 
-    def state(self) -> dict[str, Any]:
-        return {}
-
-    def load_state(self, state: dict[str, Any]) -> None:
-        pass
-
     def save(self, directory: Path) -> None:
         self.preference_learner.save_models(directory / "reward_models")
 
@@ -244,58 +248,17 @@ class PreferenceRewardSource:
                 self.preference_learner.trainers[name].rng.bit_generator.state = trainer_state
 
 
-class QuietRewardSource:
+class QuietRewardSource(RewardSource):
     """A reward source that asks no teacher and learns nothing: its reward is given (or set later by the algorithm).
 
     :param reward: the vector reward, or None until there is one
     """
 
+    reward: Any = None  # given, or set by the algorithm (MORAL's AIRL rewards); shadows the base property
+
     def __init__(self, reward: Any = None):
+        super().__init__()
         self.reward = reward
-        self.learner: PreferenceRewardLearner | None = None
-        self.last_fit: dict[str, dict[str, Any]] = {}
-
-    def objective_names(self, active: list[str]) -> list[str]:
-        return list(active)
-
-    def learned_utility(self, learned: np.ndarray, index: int, anchor: np.ndarray) -> np.ndarray:
-        return learned[:, index]
-
-    def add_teacher(self, teacher: Teacher, truth: np.ndarray | None) -> None:
-        pass
-
-    def follow_teachers(self, truth: np.ndarray | None) -> None:
-        pass
-
-    def queries_used(self, up_to_step: int | None = None) -> dict[str, int]:
-        return {}
-
-    def budget_left(self, step: int) -> bool:
-        return False
-
-    def feedback(self, names: list[str], step: int, store: EpisodeStore) -> dict[str, FitResult]:
-        return {}
-
-    def refit_asynchronous(self, step: int, active: list[str]) -> dict[str, FitResult]:
-        return {}
-
-    def state(self) -> dict[str, Any]:
-        return {}
-
-    def load_state(self, state: dict[str, Any]) -> None:
-        pass
-
-    def save(self, directory: Path) -> None:
-        pass
-
-    def load(self, directory: Path) -> None:
-        pass
-
-    def rng_state(self) -> dict[str, Any]:
-        return {"query": None, "trainers": {}}
-
-    def set_rng_state(self, state: dict[str, Any]) -> None:
-        pass
 
 
 class GroundTruthRewardSource(QuietRewardSource):
