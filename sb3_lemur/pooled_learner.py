@@ -8,8 +8,9 @@ import dataclasses
 import numpy as np
 import torch as th
 
+from sb3_lemur.feedback_channels import FeedbackChannel, preference_data
 from sb3_lemur.preferences.teachers import Teacher
-from sb3_lemur.reward_learner import PreferenceRewardLearner, asked_per_step, preference_data
+from sb3_lemur.reward_learner import PreferenceRewardLearner, asked_per_step
 from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.reward_models.training import FitResult, PreferenceData, PreferenceTrainer
@@ -62,6 +63,7 @@ class PooledRewardLearner(PreferenceRewardLearner):
         self.datasets[teacher.name] = self.open_dataset(teacher.name, model)
         dataset = self.datasets[teacher.name]
         self.asked_on_disk[teacher.name] = asked_per_step(dataset.steps, dataset.query_ids)
+        self.channels[teacher.name] = FeedbackChannel(teacher, dataset)  # pooled labels come from scripted teachers
         return model
 
     def model(self, name: str) -> TeacherRewardModel:

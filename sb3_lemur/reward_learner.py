@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -12,30 +12,20 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_lemur.atomic_io import torch_save_atomically
-from sb3_lemur.preferences.datasets import SEGMENT_FIELDS, PreferenceDataset
+from sb3_lemur.feedback_channels import (
+    FeedbackChannel,
+    FeedbackReport,
+    channel_for,
+)
+from sb3_lemur.preferences.datasets import PreferenceDataset
 from sb3_lemur.preferences.query_sampling import QuerySampler, UniformQuerySampler
 from sb3_lemur.preferences.segments import EpisodeStore, SegmentBatch
-from sb3_lemur.preferences.teachers import Teacher, TeacherPanel, ask_teacher
+from sb3_lemur.preferences.teachers import Teacher, TeacherPanel
 from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import DIRICHLET_FLOOR, TeacherRewardModel
-from sb3_lemur.reward_models.training import FitResult, PreferenceData, PreferenceTrainer
+from sb3_lemur.reward_models.training import FitResult, PreferenceTrainer
 from sb3_lemur.reward_models.vector_reward import VectorRewardModel, load_teacher_model, save_teacher_model
 from sb3_lemur.safe_paths import check_name, path_under
-
-
-def preference_data(dataset: PreferenceDataset, up_to_step: int | None = None) -> PreferenceData:
-    """A dataset's labels as training arrays, only those given at steps up to ``up_to_step`` if it is given.
-
-    :param dataset: the teacher's dataset
-    :param up_to_step: the last env step whose labels are used (a restarted run replaying its past)
-    """
-    data = PreferenceData.from_dataset(dataset)
-    if up_to_step is None or not np.any(dataset.steps > up_to_step):
-        return data
-    keep = dataset.steps <= up_to_step
-    values: dict[str, Any] = {key: getattr(data, key) for key in data.__dataclass_fields__}
-    kept: dict[str, Any] = {key: None if value is None else value[keep] for key, value in values.items()}
-    return type(data)(**kept)
 
 
 def asked_per_step(steps: np.ndarray, query_ids: np.ndarray) -> dict[int, int]:
@@ -66,26 +56,6 @@ def asked_on_disk(dataset: PreferenceDataset) -> dict[int, int]:
     """
     skip_steps, skip_ids = dataset.skipped
     return asked_per_step(np.concatenate([dataset.steps, skip_steps]), np.concatenate([dataset.query_ids, skip_ids]))
-
-
-def is_asynchronous(teacher: Teacher) -> bool:
-    """True for a teacher that answers later (a :class:`~sb3_lemur.human.HumanTeacher`): it is asked with
-    ``enqueue`` and stores its own answers, so a feedback session never waits for it."""
-    return bool(getattr(teacher, "asynchronous", False))
-
-
-@dataclass
-class FeedbackReport:
-    """What one feedback session did for one teacher.
-
-    :param asked: queries asked
-    :param answered: labels stored (skipped queries are not)
-    :param total: labels in the teacher's dataset after the session
-    """
-
-    asked: int
-    answered: int
-    total: int
 
 
 class PreferenceRewardLearner:
@@ -136,6 +106,7 @@ class PreferenceRewardLearner:
         self.trainers: dict[str, PreferenceTrainer] = {}
         self.fitted: dict[str, bool] = {}
         self.fit_sizes: dict[str, int] = {}  # labels in each dataset at its last fit
+        self.channels: dict[str, FeedbackChannel] = {}  # how each teacher is asked (now, or later: a person)
         # Per teacher, {step: queries asked at that step} for the labels found on disk when the dataset was opened: a
         # session at such a step (a run resumed or restarted after a crash) reuses them and asks only the rest.
         self.asked_on_disk: dict[str, dict[int, int]] = {}
@@ -185,19 +156,17 @@ class PreferenceRewardLearner:
         self.fitted[name] = False
         self.fit_sizes[name] = 0
         self.vector_reward.add_teacher(model)
-        if is_asynchronous(teacher):
-            teacher.attach(self.datasets[name])  # type: ignore[attr-defined]
-            self.vector_reward.set_muted(name, True)  # no reward component before the first fit
+        self.channels[name] = channel_for(teacher, dataset, lambda n, muted: self.vector_reward.set_muted(n, muted))
         return model
 
     def asynchronous_teachers(self) -> list[str]:
         """Names of the teachers that answer later (human teachers), in component order."""
-        return [t.name for t in self.panel if is_asynchronous(t)]
+        return [t.name for t in self.panel if t.name in self.channels and self.channels[t.name].asynchronous]
 
     def outstanding(self, name: str) -> int:
         """Queries asked of a teacher and not answered yet (always 0 for a synchronous teacher)."""
-        teacher = self.panel[name]
-        return teacher.outstanding() if is_asynchronous(teacher) else 0  # type: ignore[attr-defined]
+        channel = self.channels.get(name)  # a learner of one model for every teacher (welfare) asks through its own
+        return 0 if channel is None else channel.outstanding()
 
     def new_labels(self, name: str) -> int:
         """Labels a teacher gave since its model's last fit."""
@@ -286,7 +255,6 @@ class PreferenceRewardLearner:
             raise ValueError(f"n_queries must be a non-negative integer number of queries per teacher, got {n_queries!r}")
         reports = {}
         for name in teachers or self.teacher_names:
-            teacher = self.panel[name]
             dataset = self.datasets[name]
             model = self.fitted_model(name)
             on_disk = self.asked_on_disk[name]
@@ -298,25 +266,9 @@ class PreferenceRewardLearner:
                 continue
             first, second = self.query_sampler.sample_pairs(store, n_queries, self.segment_length, self.query_rng, model)
             weights = self.query_weights(name, n_queries)
-            if is_asynchronous(teacher):
-                # A human answers later, in the browser: the queries are recorded (with the weight each is asked at)
-                # and the session goes on.
-                ids = teacher.enqueue(first, second, step, weight=weights)  # type: ignore[attr-defined]
-                predictions = self.predict_preferences(name, first, second)
-                if predictions is not None:
-                    teacher.set_predictions(dict(zip(ids, predictions.tolist())))  # type: ignore[attr-defined]
-                reports[name] = FeedbackReport(asked=n_queries, answered=0, total=len(dataset))
-                continue
-            chunk = self.max_queries_per_call or n_queries
-            answered = 0
-            for begin in range(reused, n_queries, chunk):
-                part = np.arange(begin, min(begin + chunk, n_queries))
-                asked = None if weights is None else weights[part]
-                labels, used = ask_teacher(teacher, first[part], second[part], step, asked)
-                answered += dataset.append(
-                    first[part], second[part], labels, step, weights=used if dataset.weight_dim else None
-                )
-            reports[name] = FeedbackReport(asked=n_queries - reused, answered=answered, total=len(dataset))
+            reports[name] = self.channels[name].ask(
+                first, second, step, weights, reused, self.max_queries_per_call, self._predictor(name)
+            )
         return reports
 
     def update(
@@ -339,42 +291,21 @@ class PreferenceRewardLearner:
             n_epochs = epochs or (
                 trainer.model.config.epochs_update if self.fitted[name] else trainer.model.config.epochs_first
             )
-            teacher = self.panel[name]
-            if is_asynchronous(teacher):
-                with teacher.lock:  # type: ignore[attr-defined]  # the labelling server appends from its own thread
-                    fields: dict[str, Any] = {f: getattr(dataset, f, None) for f in PreferenceData.__dataclass_fields__}
-                    copies: dict[str, Any] = {f: None if x is None else np.array(x) for f, x in fields.items()}
-                    data = PreferenceData(**copies)
-            else:
-                data = preference_data(dataset, up_to_step)
-                if len(data) == 0:
-                    continue
+            channel = self.channels[name]
+            data = channel.training_data(up_to_step)
+            if len(data) == 0:
+                continue
             results[name] = trainer.fit(data, n_epochs)
             self.fitted[name] = True
             self.fit_sizes[name] = len(data)
-            if is_asynchronous(teacher):
-                self._after_human_fit(name)
+            channel.model_fitted(self._predictor(name))
         if results:
             self.vector_reward.bump_version()
         return results
 
-    def _after_human_fit(self, name: str) -> None:
-        """A human teacher's model was fitted: its component counts, and the page shows its predictions."""
-        teacher = self.panel[name]
-        teacher.fitted = True  # type: ignore[attr-defined]
-        self.vector_reward.set_muted(name, False)
-        pending = teacher.unanswered()  # type: ignore[attr-defined]
-        if pending:
-            first, second = (
-                SegmentBatch(
-                    **{f: np.stack([q.segments[side][f] for q in pending]) for f in SEGMENT_FIELDS},
-                    absorbing=np.stack([q.batch(side).absorbing_mask[0] for q in pending]),
-                )
-                for side in "01"
-            )
-            predictions = self.predict_preferences(name, first, second)
-            if predictions is not None:
-                teacher.set_predictions({q.query_id: p for q, p in zip(pending, predictions.tolist())})  # type: ignore[attr-defined]
+    def _predictor(self, name: str) -> Callable[[SegmentBatch, SegmentBatch], np.ndarray | None]:
+        """Teacher ``name``'s :meth:`predict_preferences`, for its channel."""
+        return lambda first, second: self.predict_preferences(name, first, second)
 
     # ------------------------------------------------------------------ persistence
     def save_models(self, directory: str | os.PathLike) -> None:
@@ -403,8 +334,10 @@ class PreferenceRewardLearner:
             state = th.load(path_under(path, f"{name}.optim.pt"), map_location=self.device, weights_only=False)
             trainer.optimizer.load_state_dict(state["optimizer"])
             self.fitted[name] = bool(state["fitted"])
-            teacher = self.panel[name] if name in self.panel.names else None  # a pooled model has no teacher of its own
-            if teacher is not None and is_asynchronous(teacher) and self.fitted[name]:
-                teacher.fitted = True  # type: ignore[attr-defined]
-                self.vector_reward.set_muted(name, False)
+            channel = self.channels.get(name)  # a pooled model has no teacher of its own
+            if channel is not None and self.fitted[name]:
+                channel.model_restored()
         self.vector_reward.bump_version()
+
+
+__all__ = ["FeedbackReport", "PreferenceRewardLearner", "asked_on_disk", "asked_per_step"]

@@ -32,11 +32,12 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
+from sb3_lemur.feedback_channels import preference_data
 from sb3_lemur.lemur import LEMUR
 from sb3_lemur.pooled_learner import POOLED, PooledRewardLearner
 from sb3_lemur.preferences.teachers import TeacherPanel
 from sb3_lemur.recipes import Recipe, morld_population
-from sb3_lemur.reward_learner import PreferenceRewardLearner, preference_data
+from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.reward_models.training import FitResult, PreferenceData
