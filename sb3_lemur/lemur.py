@@ -24,12 +24,14 @@ from typing import Any, TypeVar
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 from stable_baselines3.common.utils import set_random_seed
 
-from sb3_lemur.config import ConfigError, LemurConfig
+from sb3_lemur.buffers import RelabelingReplayBuffer
+from sb3_lemur.config import ConfigError, LemurConfig, parse_config, saved_run_config
 from sb3_lemur.delegation import Delegated
 from sb3_lemur.env_util import make_mo_env, make_vec_env, reward_space_of
-from sb3_lemur.exploration import explorer_of_config, pretrain
+from sb3_lemur.exploration import KNNStateEntropyReward, entropy_kwargs, explorer_of_config, pretrain
 from sb3_lemur.human.labelling import serve_labelling
 from sb3_lemur.human.teacher import HumanTeacher
 from sb3_lemur.morld.batched import check_batched_engine
@@ -43,15 +45,16 @@ from sb3_lemur.reward_learner import PreferenceRewardLearner
 from sb3_lemur.reward_source import GroundTruthRewardSource, RewardSource, fit_summary, log_feedback
 from sb3_lemur.run_store import (
     ALIGNMENT_KEYS,
+    BUFFER_FILE,
     CHECKPOINT,
     CHECKPOINTS,
     STATE_FILE,
     RunStore,
     drop_lost_progress,
     evaluation_protocol,
-    restore_checkpoint,
+    load_rng,
     run_results,
-    write_checkpoint,
+    save_rng,
 )
 from sb3_lemur.scalarization import check_weight
 from sb3_lemur.stopping import RunStopped, StopAtSafePoint, stop_requested
@@ -561,7 +564,7 @@ class LEMUR:
         if periodic and (shortfall := space_shortfall(store.run_dir, next(iter(store.checkpoint_dirs()), None))):
             print(f"warning: {shortfall}", file=sys.stderr, flush=True)
             return
-        store.write(lambda folder: write_checkpoint(self, folder))
+        store.write(self._write_checkpoint)
         self.last_checkpoint_step = self.num_timesteps
 
     @staticmethod
@@ -591,5 +594,94 @@ class LEMUR:
         """
         run_dir = Path(run_dir)
         return RunStore(run_dir).restore(
-            lambda checkpoint, state: restore_checkpoint(cls, checkpoint, state, run_dir, log_formats, verbose)
+            lambda checkpoint, state: cls._from_checkpoint(checkpoint, state, run_dir, log_formats, verbose)
         )
+
+    def state(self) -> dict[str, Any]:
+        """The checkpoint's state file (``lemur.json``): the run's identity, configuration and own counters, the feedback
+        schedule's, and the reward source's and the recipe's parts' under ``extra``."""
+        return {
+            "env_id": self.env_id, "seed": self.seed, "oracle": self.oracle, "algo": self.algo,
+            "config": self.config.to_dict(),
+            "explorer_timesteps": self.explorer_timesteps, "num_timesteps": self.num_timesteps,
+            **self.schedule.state(), "wall_time_s": self.wall_time_s,
+            "has_population": self.population is not None, "unfinished_turn": self.unfinished_turn,
+            "extra": {**self.source.state(), **{key: value for part in self.parts for key, value in part.state().items()}},
+        }  # fmt: skip
+
+    def _write_checkpoint(self, folder: Path) -> dict[str, Any]:
+        """Write the checkpoint's files into ``folder`` (being built; :class:`RunStore` swaps it in): each part writes its
+        own (explorer or population, the recipe's parts, the reward source), then the buffer and every RNG state.
+
+        :param folder: the new checkpoint folder
+        :return: the state file's contents (:meth:`state`)
+        """
+        if self.population is None and self.explorer is not None:
+            self.explorer.save(folder / "explorer.zip")
+        elif self.population is not None:
+            self.population.save(folder / "population")
+        for part in self.parts:
+            part.save(folder)
+        self.source.save(folder)
+        save_to_pkl(folder / BUFFER_FILE, self.buffer)
+        save_rng(folder, {**self.source.rng_state(), "teachers": self.schedule.rng_state()})
+        return self.state()
+
+    @classmethod
+    def _from_checkpoint(
+        cls, checkpoint: Path, state: dict[str, Any], run_dir: Path, log_formats: list[str] | None, verbose: int
+    ) -> LEMUR:
+        """Build a run of this class from one checkpoint folder: a fresh run from the saved config, then each part
+        restores its own state (schedule, reward source, recipe parts, buffer, explorer or population, RNG states).
+
+        :param checkpoint: the folder
+        :param state: its state file's contents
+        :param run_dir: the run directory
+        :param log_formats: SB3 logger formats
+        :param verbose: 0 or 1
+        :raises ConfigError: when this class does not run the checkpoint's algorithm
+        """
+        algo = state.get("algo", "lemur")
+        if algo not in cls.RECIPES:
+            raise ConfigError(
+                f"{run_dir} is a run of --algo {algo}, not of {cls.__name__}: restore it with "
+                "sb3_lemur.algorithms.load_run(run_dir) (or python -m sb3_lemur.train --resume)"
+            )
+        drop_lost_progress(run_dir, checkpoint, state)
+        config = parse_config(saved_run_config(state["config"]), where=f"{checkpoint / STATE_FILE}")
+        run = cls(
+            state["env_id"], config, run_dir, state["seed"], state["oracle"], log_formats=log_formats, verbose=verbose,
+            algo=algo,
+        )  # fmt: skip
+        for name in state["active"]:
+            if name not in run.active:
+                run.active.append(name)
+                run.source.add_teacher(run.teacher(name), run.ground_truth_weights(state["num_timesteps"]))
+        run.source.follow_teachers(run.ground_truth_weights(state["num_timesteps"]))
+        buffer: RelabelingReplayBuffer = load_from_pkl(checkpoint / BUFFER_FILE)
+        buffer.device = run.buffer.device
+        run.buffer = buffer
+        run.explorer_timesteps = state["explorer_timesteps"]
+        run.schedule.load_state(state)
+        run.wall_time_s = state["wall_time_s"]
+        run.unfinished_turn = state.get("unfinished_turn", 0)
+        run.source.load_state(state.get("extra", {}))
+        for part in run.parts:
+            part.restore(run, state.get("extra", {}), checkpoint)
+        run.source.load(checkpoint)
+        if state["has_population"]:
+            run.explorer = None
+            run.population = run.make_population()
+            run.population.load_members(checkpoint / "population")
+        elif (checkpoint / "explorer.zip").exists():
+            explorer = type(run.explorer).load(checkpoint / "explorer.zip", env=run.env, device=config.device)
+            buffer.set_reward_function(KNNStateEntropyReward(buffer, seed=run.seed, **entropy_kwargs(config)))
+            buffer.weight = [1.0]
+            explorer.replay_buffer = buffer
+            run.explorer = explorer
+        buffer.start_new_episodes()  # the env restarts: no segment may join the pieces before and after the crash
+        rng = load_rng(checkpoint)
+        run.source.set_rng_state(rng)
+        run.schedule.set_rng_state(rng["teachers"])
+        run.last_checkpoint_step = run.num_timesteps
+        return run

@@ -1,5 +1,7 @@
-"""The run store: a run directory's checkpoints (written atomically, verified, resumed newest intact first), the
-``progress.csv`` rows a resume drops, the RNG states, and the figures of ``results.json`` (front, alignment).
+"""The run store: a run directory's checkpoints as files (written atomically, verified, resumed newest intact first), the
+``progress.csv`` rows a resume drops, the global RNG states, and the figures of ``results.json`` (front, alignment).
+What goes into a checkpoint is each part's own (the runner's counters, the schedule's, the reward source's, the
+population's, the recipe's parts': see :meth:`LEMUR.save <sb3_lemur.lemur.LEMUR.save>`).
 
 The file names here are the saved-run format every version reads: ``checkpoint/`` (``checkpoint.prev`` the one before;
 ``checkpoint.old`` its name in older versions), its state file ``lemur.json``, ``rng.pkl`` and ``buffer.pkl``; beside
@@ -22,13 +24,10 @@ from typing import Any, TypeVar
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 
 from sb3_lemur.atomic_io import CorruptCheckpointError, commit_directory, verify_directory
-from sb3_lemur.buffers import RelabelingReplayBuffer
-from sb3_lemur.config import ConfigError, parse_config, saved_run_config
+from sb3_lemur.config import ConfigError
 from sb3_lemur.csv_logging import drop_rows_after
-from sb3_lemur.exploration import KNNStateEntropyReward, entropy_kwargs
 from sb3_lemur.metrics.alignment import reward_alignment
 from sb3_lemur.morld.evaluation import front_metrics, learned_rewards
 from sb3_lemur.run_context import RunContext
@@ -265,96 +264,6 @@ def front_alignment(
     return reward_alignment(predicted, true, gamma=gamma, policy_ids=policy_ids)  # type: ignore[arg-type]
 
 
-def write_checkpoint(run: RunContext, folder: Path) -> dict[str, Any]:
-    """Write a run's checkpoint files into ``folder`` (being built) and return its state file's contents: the explorer
-    or the population, the algorithm's own files, the reward models, the buffer and every RNG state.
-
-    :param run: the run (a :class:`~sb3_lemur.lemur.LEMUR`)
-    :param folder: the new checkpoint folder
-    """
-    if run.population is None and run.explorer is not None:
-        run.explorer.save(folder / "explorer.zip")
-    elif run.population is not None:
-        run.population.save(folder / "population")
-    for part in run.parts:
-        part.save(folder)
-    run.source.save(folder)
-    save_to_pkl(folder / BUFFER_FILE, run.buffer)
-    teachers = {t.name: t.rng.bit_generator.state for t in run.all_teachers if hasattr(t, "rng")}
-    save_rng(folder, {**run.source.rng_state(), "teachers": teachers})
-    return {
-        "env_id": run.env_id, "seed": run.seed, "oracle": run.oracle, "algo": run.algo,
-        "config": run.config.to_dict(),
-        "explorer_timesteps": run.explorer_timesteps, "num_timesteps": run.num_timesteps, "active": run.active,
-        "last_feedback_step": run.last_feedback_step, "sessions": run.sessions, "wall_time_s": run.wall_time_s,
-        "has_population": run.population is not None, "unfinished_turn": run.unfinished_turn,
-        "extra": {**run.source.state(), **{key: value for part in run.parts for key, value in part.state().items()}},
-    }  # fmt: skip
-
-
-def restore_checkpoint(
-    cls: Any, checkpoint: Path, state: dict[str, Any], run_dir: Path, log_formats: list[str] | None, verbose: int
-) -> Any:
-    """Build a run of ``cls`` from one checkpoint folder: counters, RNG states, buffer, reward models, explorer or
-    population (see :meth:`LEMUR.load <sb3_lemur.lemur.LEMUR.load>`).
-
-    :param cls: :class:`~sb3_lemur.lemur.LEMUR` or the subclass that runs the checkpoint's algorithm
-    :param checkpoint: the folder
-    :param state: its state file's contents
-    :param run_dir: the run directory
-    :param log_formats: SB3 logger formats
-    :param verbose: 0 or 1
-    :raises ConfigError: when ``cls`` does not run the checkpoint's algorithm
-    """
-    algo = state.get("algo", "lemur")
-    if algo not in cls.RECIPES:
-        raise ConfigError(
-            f"{run_dir} is a run of --algo {algo}, not of {cls.__name__}: restore it with "
-            "sb3_lemur.algorithms.load_run(run_dir) (or python -m sb3_lemur.train --resume)"
-        )
-    drop_lost_progress(run_dir, checkpoint, state)
-    config = parse_config(saved_run_config(state["config"]), where=f"{checkpoint / STATE_FILE}")
-    run = cls(
-        state["env_id"], config, run_dir, state["seed"], state["oracle"], log_formats=log_formats, verbose=verbose,
-        algo=algo,
-    )  # fmt: skip
-    for name in state["active"]:
-        if name not in run.active:
-            run.active.append(name)
-            run.source.add_teacher(run.teacher(name), run.ground_truth_weights(state["num_timesteps"]))
-    run.source.follow_teachers(run.ground_truth_weights(state["num_timesteps"]))
-    buffer: RelabelingReplayBuffer = load_from_pkl(checkpoint / BUFFER_FILE)
-    buffer.device = run.buffer.device
-    run.buffer = buffer
-    run.explorer_timesteps = state["explorer_timesteps"]
-    run.last_feedback_step = state["last_feedback_step"]
-    run.sessions = state["sessions"]
-    run.wall_time_s = state["wall_time_s"]
-    run.unfinished_turn = state.get("unfinished_turn", 0)
-    run.source.load_state(state.get("extra", {}))
-    for part in run.parts:
-        part.restore(run, state.get("extra", {}), checkpoint)
-    run.source.load(checkpoint)
-    if state["has_population"]:
-        run.explorer = None
-        run.population = run.make_population()
-        run.population.load_members(checkpoint / "population")
-    elif (checkpoint / "explorer.zip").exists():
-        explorer = type(run.explorer).load(checkpoint / "explorer.zip", env=run.env, device=config.device)
-        buffer.set_reward_function(KNNStateEntropyReward(buffer, seed=run.seed, **entropy_kwargs(config)))
-        buffer.weight = [1.0]
-        explorer.replay_buffer = buffer
-        run.explorer = explorer
-    buffer.start_new_episodes()  # the env restarts: no segment may join the pieces before and after the crash
-    rng = load_rng(checkpoint)
-    run.source.set_rng_state(rng)
-    for teacher in run.all_teachers:
-        if teacher.name in rng["teachers"] and hasattr(teacher, "rng"):
-            teacher.rng.bit_generator.state = rng["teachers"][teacher.name]
-    run.last_checkpoint_step = run.num_timesteps
-    return run
-
-
 FRONT_KEYS = ("front", "front_discounted", "hypervolume", "hypervolume_discounted", "sparsity", "eum", "cardinality")
 
 
@@ -435,9 +344,7 @@ __all__ = [
     "front_alignment",
     "load_rng",
     "next_run_dir",
-    "restore_checkpoint",
     "run_results",
-    "write_checkpoint",
     "save_rng",
     "without_nan",
 ]

@@ -139,6 +139,34 @@ class FeedbackSchedule:
         self.sessions += 1
         self.last_feedback_step = step
 
+    # ------------------------------------------------------------------ checkpoints
+    def state(self) -> dict[str, Any]:
+        """The schedule's counters, as the checkpoint's state file holds them (``active``, ``last_feedback_step``,
+        ``sessions``)."""
+        return {"active": list(self.active), "last_feedback_step": self.last_feedback_step, "sessions": self.sessions}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Restore the session counters of :meth:`state` (the active teachers join through the run: each brings a
+        reward component).
+
+        :param state: the checkpoint's state file
+        """
+        self.last_feedback_step = state["last_feedback_step"]
+        self.sessions = state["sessions"]
+
+    def rng_state(self) -> dict[str, Any]:
+        """The scripted teachers' generator states by name (for ``rng.pkl``'s ``teachers`` entry)."""
+        return {t.name: t.rng.bit_generator.state for t in self.teachers if hasattr(t, "rng")}
+
+    def set_rng_state(self, states: dict[str, Any]) -> None:
+        """Restore what :meth:`rng_state` returned.
+
+        :param states: teacher name -> its generator's state
+        """
+        for teacher in self.teachers:
+            if teacher.name in states and hasattr(teacher, "rng"):
+                teacher.rng.bit_generator.state = states[teacher.name]
+
     def ground_truth_weights(self, step: int) -> np.ndarray | None:
         """(m, d) ground-truth weights of the active teachers at ``step``, or None when one has none (a person).
 
