@@ -444,7 +444,7 @@ class LEMUR:
     # ------------------------------------------------------------------ human teachers
     def human_teachers(self) -> list[HumanTeacher]:
         """The run's human teachers (active or not)."""
-        humans: list[HumanTeacher] = [t for t in self.all_teachers if isinstance(t, HumanTeacher)]  # type: ignore[misc]
+        humans: list[HumanTeacher] = [t for t in self.all_teachers if isinstance(t, HumanTeacher)]  # type: ignore[misc]  # Teacher is a Protocol: mypy cannot narrow a list of it by isinstance
         return humans
 
     def start_labelling(self, host: str | None = None, port: int | None = None, quiet: bool = False) -> dict[str, str]:

@@ -39,7 +39,7 @@ class PooledRewardLearner(PreferenceRewardLearner):
 
     def __init__(self, *args: object, pooled_anchor: np.ndarray | None = None, **kwargs: object):
         self._pooled_anchor = pooled_anchor
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]  # the base learner's own positional and keyword arguments, passed on
 
     def add_teacher(self, teacher: Teacher, config: RewardModelConfig | None = None) -> TeacherRewardModel:
         check_name(teacher.name, "teacher name")

@@ -261,7 +261,7 @@ def front_alignment(
                 predicted[name].append(learned_utility(learned, j))
                 true[name].append(episode.native_rewards @ truth[j])
             policy_ids.append(member)
-    return reward_alignment(predicted, true, gamma=gamma, policy_ids=policy_ids)  # type: ignore[arg-type]
+    return reward_alignment(predicted, true, gamma=gamma, policy_ids=policy_ids)  # type: ignore[arg-type]  # lists of arrays where its stub says Sequence[ndarray]: the same values
 
 
 FRONT_KEYS = ("front", "front_discounted", "hypervolume", "hypervolume_discounted", "sparsity", "eum", "cardinality")

@@ -102,8 +102,8 @@ def _check_field(cls: type, value: Any, handler: ValidatorFunctionWrapHandler, i
     """
     name = info.field_name
     assert name is not None
-    key = f"{cls.__section__}.{name}" if cls.__section__ else name  # type: ignore[attr-defined]
-    kind, optional = _kind(cls.__pydantic_fields__[name].annotation)  # type: ignore[attr-defined]
+    key = f"{cls.__section__}.{name}" if cls.__section__ else name  # type: ignore[attr-defined]  # section() sets __section__ on the class
+    kind, optional = _kind(cls.__pydantic_fields__[name].annotation)  # type: ignore[attr-defined]  # a pydantic dataclass has __pydantic_fields__
     if (value is None and optional) or key in _FREE_KEYS or kind == "other":
         return handler(value)
     if kind in ("int", "float"):
@@ -149,7 +149,7 @@ def _model_at(model: type, loc: Sequence[int | str]) -> type | None:
 
 
 def _dotted(model: type, loc: Sequence[int | str]) -> str:
-    text = model.__section__  # type: ignore[attr-defined]
+    text = model.__section__  # type: ignore[attr-defined]  # section() sets __section__ on the class
     for part in loc:
         text += f"[{part}]" if isinstance(part, int) else f"{'.' if text else ''}{part}"
     return text
@@ -197,8 +197,8 @@ def section(name: str) -> Callable[[type[T]], type[T]]:
     """
 
     def declare(cls: type[T]) -> type[T]:
-        cls.__section__ = name  # type: ignore[attr-defined]
-        cls._check_field = field_validator("*", mode="wrap")(_check_field)  # type: ignore[attr-defined]
+        cls.__section__ = name  # type: ignore[attr-defined]  # the section's key, read by the config reference and error messages
+        cls._check_field = field_validator("*", mode="wrap")(_check_field)  # type: ignore[attr-defined]  # pydantic collects validators set on the class before it is built
         model = pydantic_dataclass(cls, config=SECTION_CONFIG)
         validating_init = model.__init__
 
@@ -209,8 +209,8 @@ def section(name: str) -> Callable[[type[T]], type[T]]:
             except ValidationError as error:
                 raise ConfigError(one_line(error, model)) from None
 
-        model.__init__ = __init__  # type: ignore[method-assign]
-        return model  # type: ignore[return-value]
+        model.__init__ = __init__  # type: ignore[method-assign]  # the wrapped __init__ reports bad keys in one line
+        return model  # type: ignore[return-value]  # pydantic.dataclasses.dataclass returns the same class, made a dataclass
 
     return declare
 

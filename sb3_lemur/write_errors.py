@@ -40,7 +40,7 @@ def is_write_error(error: BaseException) -> bool:
     while error is not None:
         if isinstance(error, CheckpointWriteError) or (isinstance(error, OSError) and error.errno in WRITE_ERRNOS):
             return True
-        error = error.__cause__ or error.__context__  # type: ignore[assignment]
+        error = error.__cause__ or error.__context__  # type: ignore[assignment]  # a chained exception is a BaseException; the loop stops at None
     return False
 
 
@@ -48,7 +48,7 @@ def _errno_of(error: BaseException) -> OSError | None:
     while error is not None:
         if isinstance(error, OSError) and error.errno is not None:
             return error
-        error = error.__cause__ or error.__context__  # type: ignore[assignment]
+        error = error.__cause__ or error.__context__  # type: ignore[assignment]  # a chained exception is a BaseException; the loop stops at None
     return None
 
 

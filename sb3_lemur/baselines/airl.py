@@ -335,7 +335,7 @@ class AdversarialIRL:
         rows = (buffer.pos - 1 - np.arange(n_rows)) % buffer.buffer_size
         take = [buffer.observations, buffer.actions, buffer.next_observations]
         device = self.generator.device
-        return tuple(  # type: ignore[return-value]
+        return tuple(  # type: ignore[return-value]  # the four tensors of the generator's batch, in order
             th.as_tensor(a[rows].reshape(n_rows * buffer.n_envs, -1), dtype=th.float32, device=device) for a in take
         )
 

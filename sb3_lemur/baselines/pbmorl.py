@@ -105,7 +105,7 @@ class PbMORLUtilitarianLearner(PreferenceRewardLearner):
 
     def add_teacher(self, teacher: Any, config: Any = None) -> TeacherRewardModel:
         if not isinstance(self.vector_reward, NativeObjectiveReward):
-            self.vector_reward = NativeObjectiveReward([])  # type: ignore[assignment]
+            self.vector_reward = NativeObjectiveReward([])  # type: ignore[assignment]  # PbMORL's reward is the native-objective vector, not per-teacher utilities
         return super().add_teacher(teacher, config)
 
 
@@ -118,7 +118,7 @@ class PbMORLNaiveLearner(PooledRewardLearner):
     def add_teacher(self, teacher: Any, config: Any = None) -> TeacherRewardModel:
         if not isinstance(self.vector_reward, NativeObjectiveReward):
             conditioning = self._pooled_anchor if self._pooled_anchor is not None else np.asarray(teacher.anchor)
-            self.vector_reward = NativeObjectiveReward([], conditioning=conditioning)  # type: ignore[assignment]
+            self.vector_reward = NativeObjectiveReward([], conditioning=conditioning)  # type: ignore[assignment]  # PbMORL's reward is the native-objective vector, not per-teacher utilities
         return super().add_teacher(teacher, config)
 
     def update(

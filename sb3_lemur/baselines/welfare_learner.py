@@ -55,7 +55,7 @@ class WelfareTeacher:
         :param segments: B segments with native rewards
         :param step: environment step (selects each teacher's current weights)
         """
-        return np.stack([t.utilities(segments, step).sum(axis=1) for t in self.teachers], axis=-1)  # type: ignore[attr-defined]
+        return np.stack([t.utilities(segments, step).sum(axis=1) for t in self.teachers], axis=-1)  # type: ignore[attr-defined]  # welfare teachers are scripted teachers (check_has_utilities)
 
     def label(self, first: SegmentBatch, second: SegmentBatch, step: int) -> np.ndarray:
         """:param first: the B first segments
@@ -126,9 +126,9 @@ class WelfareRewardLearner(PreferenceRewardLearner):
     @property
     def welfare_model(self) -> WelfareRewardModel:
         """The current welfare reward model."""
-        return self.trainers[WELFARE].model  # type: ignore[return-value]
+        return self.trainers[WELFARE].model  # type: ignore[return-value]  # the welfare trainer's model is a WelfareRewardModel
 
-    def add_teacher(self, teacher: Teacher, config: RewardModelConfig | None = None) -> WelfareRewardModel:  # type: ignore[override]
+    def add_teacher(self, teacher: Teacher, config: RewardModelConfig | None = None) -> WelfareRewardModel:  # type: ignore[override]  # returns the one welfare model, not a per-teacher model
         """Add a teacher: K grows by one, the welfare model is rebuilt with K outputs (refit at the next ``update``).
 
         :param teacher: a teacher with ground-truth ``utilities`` (a :class:`ScriptedTeacher`)
@@ -166,10 +166,10 @@ class WelfareRewardLearner(PreferenceRewardLearner):
         self.join_offsets[teacher.name] = 0 if self._constructing else len(self.datasets[WELFARE])
         return model
 
-    def model(self, name: str) -> WelfareRewardModel:  # type: ignore[override]
+    def model(self, name: str) -> WelfareRewardModel:  # type: ignore[override]  # one welfare model stands for every teacher's
         return self.welfare_model
 
-    def fitted_model(self, name: str) -> WelfareRewardModel | None:  # type: ignore[override]
+    def fitted_model(self, name: str) -> WelfareRewardModel | None:  # type: ignore[override]  # one welfare model stands for every teacher's
         return self.welfare_model if self.fitted.get(WELFARE, False) else None
 
     def welfare_queries_used(self, before_step: int | None = None) -> int:

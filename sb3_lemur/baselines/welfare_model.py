@@ -150,7 +150,7 @@ class WelfareTrainer(PreferenceTrainer):
     :param rng: generator for minibatch order (seeded from the run seed)
     """
 
-    model: WelfareRewardModel  # type: ignore[assignment]
+    model: WelfareRewardModel  # type: ignore[assignment]  # the trainer's model is the welfare model, not a TeacherRewardModel
 
     def _pair_scores(
         self,

@@ -306,7 +306,7 @@ class WelfarePPOPopulation(PopulationBase):
         state: dict[str, Any] = json.loads((path / "population.json").read_text())
         old = self.members[0]
         loaded = PPO.load(path / "member_0.zip", env=self.wrapper, device=self.device)
-        loaded._last_obs = None  # type: ignore[assignment]  # the env restarts: the next learn resets it
+        loaded._last_obs = None  # the env restarts: the next learn resets it
         loaded.set_logger(old.logger)
         self.members[0] = loaded
         self.num_timesteps = state["num_timesteps"]

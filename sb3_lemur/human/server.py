@@ -179,10 +179,10 @@ def create_app(
         if state == "unavailable":
             return jsonify(error="this server renders no clips"), 404
         if state == "failed":
-            return jsonify(error=f"rendering failed: {renderer.error(teacher, query_id)}"), 500  # type: ignore[union-attr]
+            return jsonify(error=f"rendering failed: {renderer.error(teacher, query_id)}"), 500  # type: ignore[union-attr]  # the renderer exists whenever a teacher has clips to serve
         if state != "ready":
             return jsonify(status=state), 202, {"Retry-After": "1"}
-        path = renderer.path(teacher, query_id, side).absolute()  # type: ignore[union-attr]
+        path = renderer.path(teacher, query_id, side).absolute()  # type: ignore[union-attr]  # the renderer exists whenever a teacher has clips to serve
         response = send_file(path, mimetype="video/webm")
         response.headers["Cache-Control"] = "no-store"  # each showing fetches its clips: that is how a showing is known
         teacher.clip_sent(query_id, side, _tab())

@@ -425,9 +425,9 @@ class HumanTeacher:
                         f"query {query_id} was not shown on this page (its clips did not load): only a skip is accepted",
                         "not_shown",
                     )
-                if not skip and now - query.shown_at < self.min_view_s:  # type: ignore[operator]
+                if not skip and now - query.shown_at < self.min_view_s:  # type: ignore[operator]  # shown_at is set once the page showed the query, before any answer is accepted
                     raise NotShown(
-                        f"query {query_id} was answered {now - query.shown_at:.2f} s after its clips loaded: watch them "  # type: ignore[operator]
+                        f"query {query_id} was answered {now - query.shown_at:.2f} s after its clips loaded: watch them "  # type: ignore[operator]  # shown_at is set once the page showed the query
                         f"for at least {self.min_view_s:g} s",
                         "too_soon",
                     )

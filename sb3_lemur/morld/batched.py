@@ -187,7 +187,7 @@ class BatchedMORLDPopulation(MORLDPopulation):
             storage = regroup_columns(storage, pop_size)
         super().__init__(env, reward_function, eval_env, storage=storage, **kwargs)
         self.shared_minibatch = shared_minibatch
-        self.stacked = StackedSAC(self.members)  # type: ignore[arg-type]
+        self.stacked = StackedSAC(self.members)
         self._last_obs: np.ndarray | None = None
         self._iterations = 0
 
@@ -201,17 +201,17 @@ class BatchedMORLDPopulation(MORLDPopulation):
         """
         n, storage, env = self.pop_size, self.storage, self.env
         first = self.members[0]
-        train_freq = first.train_freq.frequency  # type: ignore[attr-defined]
-        gradient_steps = first.gradient_steps if first.gradient_steps >= 0 else train_freq  # type: ignore[attr-defined]
-        batch_size = first.batch_size  # type: ignore[attr-defined]
-        low, high = env.action_space.low, env.action_space.high  # type: ignore[attr-defined]
+        train_freq = first.train_freq.frequency
+        gradient_steps = first.gradient_steps if first.gradient_steps >= 0 else train_freq
+        batch_size = first.batch_size
+        low, high = env.action_space.low, env.action_space.high  # type: ignore[attr-defined]  # the batched engine's actions are a Box (check_batched_engine)
         self.stacked.members = self.members  # load_members may have replaced them
         self.stacked.pull()
         if callback is not None:
             callback.init_callback(first)
             callback.on_training_start(locals(), globals())
         if self._last_obs is None:
-            self._last_obs = env.reset()  # type: ignore[assignment]
+            self._last_obs = env.reset()  # type: ignore[assignment]  # a VecEnv observation array
             storage.start_new_episodes()
         iterations = math.ceil(steps / n)
         updates = done_iterations = 0
@@ -221,14 +221,14 @@ class BatchedMORLDPopulation(MORLDPopulation):
             if storage.size() * storage.n_envs < self.learning_starts:
                 buffer_actions = np.stack([2.0 * (m.action_space.sample() - low) / (high - low) - 1.0 for m in self.members])
             else:
-                buffer_actions = self.stacked.act(self._last_obs)  # type: ignore[arg-type]
+                buffer_actions = self.stacked.act(self._last_obs)  # type: ignore[arg-type]  # reset before the first step: not None
             new_obs, rewards, dones, infos = env.step(low + 0.5 * (buffer_actions + 1.0) * (high - low))
             next_obs = np.array(new_obs, copy=True)
             for i, done in enumerate(dones):
                 if done and infos[i].get("terminal_observation") is not None:
                     next_obs[i] = infos[i]["terminal_observation"]
-            storage.add(self._last_obs, next_obs, buffer_actions, rewards, dones, infos)  # type: ignore[arg-type]
-            self._last_obs = new_obs  # type: ignore[assignment]
+            storage.add(self._last_obs, next_obs, buffer_actions, rewards, dones, infos)  # type: ignore[arg-type]  # reset before the first step: not None
+            self._last_obs = new_obs  # type: ignore[assignment]  # a VecEnv observation array
             for member in self.members:
                 member.num_timesteps += 1
             self._iterations += 1
@@ -244,7 +244,7 @@ class BatchedMORLDPopulation(MORLDPopulation):
                     updates += 1
         self.stacked.push()
         for member in self.members:
-            member._n_updates += updates  # type: ignore[attr-defined]
+            member._n_updates += updates
         if callback is not None:
             callback.on_training_end()
         return done_iterations * n

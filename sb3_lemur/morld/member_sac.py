@@ -265,7 +265,7 @@ class MemberSAC(TwoRateSAC):
         ent_coefs, critic_losses = [], []
         k = self.actor_update_freq
         for gradient_step in range(gradient_steps):
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]  # SB3 sets the replay buffer before train() is called
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
             ent_coef = th.exp(self.log_ent_coef.detach()) if self.log_ent_coef is not None else self.ent_coef_tensor
             ent_coefs.append(ent_coef.item())

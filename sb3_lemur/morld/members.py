@@ -198,7 +198,7 @@ def load_learner_state(model: OffPolicyAlgorithm, state: dict[str, Any]) -> None
         if log_ent_coef is not None:
             log_ent_coef.copy_(state["log_ent_coef"])
         elif state["ent_coef_tensor"] is not None:
-            model.ent_coef_tensor = state["ent_coef_tensor"].clone().to(model.device)  # type: ignore[attr-defined]
+            model.ent_coef_tensor = state["ent_coef_tensor"].clone().to(model.device)  # type: ignore[attr-defined]  # SAC creates ent_coef_tensor only for a fixed coefficient, as here
     for path in _OPTIMIZERS:
         optimizer = _resolve(model, path)
         if optimizer is not None and state[path] is not None:

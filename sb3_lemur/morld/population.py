@@ -197,7 +197,7 @@ class MORLDPopulation(PopulationBase):
         """
         weight = check_weight(weight, self.m, name=f"weight of member {index}")
         self.weights[index] = weight
-        self.members[index].replay_buffer.weight = weight  # type: ignore[union-attr]
+        self.members[index].replay_buffer.weight = weight
 
     def set_reward_function(self, reward_function: TransitionReward, weights: np.ndarray | None = None) -> None:
         """Switch the vector reward (e.g. after a teacher was added and m grew), keeping the members as they are.
@@ -259,7 +259,7 @@ class MORLDPopulation(PopulationBase):
         member = self.members[index]
         # The shared env is reset for the new member: close the stored episodes so no segment spans the switch.
         self.storage_of(index).start_new_episodes()
-        member._last_obs = None  # type: ignore[attr-defined]
+        member._last_obs = None
         before = member.num_timesteps
         member.learning_starts = max(0, before + self.learning_starts - self.storage_of(index).size())
         member.learn(steps, callback=callback, reset_num_timesteps=False, progress_bar=False)
@@ -268,7 +268,7 @@ class MORLDPopulation(PopulationBase):
         for other_index, other in enumerate(self.members):
             ready = self.storage_of(other_index).size() >= max(1, self.learning_starts)
             if other_index != index and self.update_passes > 0 and ready:
-                other.train(gradient_steps=self.update_passes, batch_size=other.batch_size)  # type: ignore[attr-defined]
+                other.train(gradient_steps=self.update_passes, batch_size=other.batch_size)
         return member.num_timesteps - before
 
     def refresh_archive(self) -> int:
@@ -311,12 +311,12 @@ class MORLDPopulation(PopulationBase):
             return []
         groups = neighborhoods(self.weights, self.neighborhood_size)
         pairs = [(source, int(target)) for target in groups[source] if target > source]
-        actor = self.members[source].actor  # type: ignore[attr-defined]
+        actor = self.members[source].actor
         for _, target in pairs:
             member = self.members[target]
-            member.actor.load_state_dict(actor.state_dict())  # type: ignore[attr-defined]
-            optimizer = member.actor.optimizer  # type: ignore[attr-defined]
-            member.actor.optimizer = type(optimizer)(member.actor.parameters(), **optimizer.defaults)  # type: ignore[attr-defined]
+            member.actor.load_state_dict(actor.state_dict())
+            optimizer = member.actor.optimizer
+            member.actor.optimizer = type(optimizer)(member.actor.parameters(), **optimizer.defaults)
         return pairs
 
     def _transfer_full_state_to_dominated(self) -> list[tuple[int, int]]:

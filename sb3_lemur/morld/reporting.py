@@ -110,7 +110,7 @@ class FrontReporter:
         """
         if self.log_dir is None:
             outputs: list[Any] = [HumanOutputFormat(sys.stdout)] if self.verbose and name is None else []
-            return Logger(folder=None, output_formats=outputs)  # type: ignore[arg-type]
+            return Logger(folder=None, output_formats=outputs)
         folder = self.log_dir if name is None else self.log_dir / name
         formats = self.log_formats if name is None else [f for f in self.log_formats if f != "stdout"]
         logger = configure(str(folder), [f for f in formats if f != "csv"])
@@ -196,9 +196,9 @@ class FrontReporter:
             member.policy.load_state_dict(saved)
         learned = np.stack([replay.learned_return for replay in replays])
         true = self.teacher_weights is not None
-        front = np.stack([replay.teacher_return for replay in replays]) if true else learned  # type: ignore[misc]
+        front = np.stack([replay.teacher_return for replay in replays]) if true else learned  # type: ignore[misc]  # true: every replay has ground-truth returns
         discounted = (
-            np.stack([replay.teacher_discounted for replay in replays])  # type: ignore[misc]
+            np.stack([replay.teacher_discounted for replay in replays])  # type: ignore[misc]  # true: every replay has ground-truth returns
             if true
             else np.stack([replay.learned_discounted for replay in replays])
         )
@@ -244,8 +244,8 @@ class FrontReporter:
             return out
         out["learned_front"] = self.learned_front().tolist()
         if self.teacher_weights is not None:
-            front = np.stack([e.teacher_return for e in self.evaluations])  # type: ignore[misc]
-            discounted = np.stack([e.teacher_discounted for e in self.evaluations])  # type: ignore[misc]
+            front = np.stack([e.teacher_return for e in self.evaluations])  # type: ignore[misc]  # with teacher weights every evaluation has ground-truth returns
+            discounted = np.stack([e.teacher_discounted for e in self.evaluations])  # type: ignore[misc]  # with teacher weights every evaluation has ground-truth returns
             out["front"] = front.tolist()
             out["front_discounted"] = discounted.tolist()
             out.update(front_metrics(front, self.ref_point))

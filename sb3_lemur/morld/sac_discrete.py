@@ -240,7 +240,7 @@ class DiscreteSACPolicy(BasePolicy):
         self.actor = self.make_actor()
         self.actor.optimizer = self.optimizer_class(
             self.actor.parameters(),
-            lr=lr_schedule(1),  # type: ignore[call-arg]
+            lr=lr_schedule(1),  # type: ignore[call-arg]  # an Adam-like class taking lr, as SB3's policies call it
             **self.optimizer_kwargs,
         )
         if self.share_features_extractor:
@@ -254,7 +254,7 @@ class DiscreteSACPolicy(BasePolicy):
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic.optimizer = self.optimizer_class(
             critic_parameters,
-            lr=lr_schedule(1),  # type: ignore[call-arg]
+            lr=lr_schedule(1),  # type: ignore[call-arg]  # an Adam-like class taking lr, as SB3's policies call it
             **self.optimizer_kwargs,
         )
         self.critic_target.set_training_mode(False)
@@ -427,7 +427,7 @@ class SACDiscrete(OffPolicyAlgorithm):
         self.batch_norm_stats = get_parameters_by_name(self.critic, ["running_"])
         self.batch_norm_stats_target = get_parameters_by_name(self.critic_target, ["running_"])
         if self.target_entropy == "auto":
-            n_actions = int(self.action_space.n)  # type: ignore[attr-defined]
+            n_actions = int(self.action_space.n)  # type: ignore[attr-defined]  # SACDiscrete's action space is Discrete (checked at construction)
             self.target_entropy = float(self.target_entropy_scale * np.log(n_actions))
         else:
             try:
@@ -462,7 +462,7 @@ class SACDiscrete(OffPolicyAlgorithm):
         actor_losses, critic_losses = [], []
 
         for gradient_step in range(gradient_steps):
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]  # SB3 sets the replay buffer before train() is called
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
 
             probs, log_probs = self.actor.action_probs(replay_data.observations)

@@ -79,7 +79,7 @@ class UniformQuerySampler:
 def _model_inputs(batch: SegmentBatch, device: th.device) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
     arrays = (batch.observations, batch.actions, batch.next_observations)
     tensors = tuple(th.as_tensor(a, dtype=th.float32, device=device) for a in arrays)
-    return (*tensors, th.as_tensor(batch.absorbing_mask, device=device))  # type: ignore[return-value]
+    return (*tensors, th.as_tensor(batch.absorbing_mask, device=device))  # type: ignore[return-value]  # three tensors and the mask: the four-tuple the models take
 
 
 def binary_entropy(p: th.Tensor) -> th.Tensor:
@@ -196,7 +196,7 @@ def make_query_sampler(name: str, **kwargs: object) -> QuerySampler:
     """
     if name not in QUERY_SAMPLERS:
         raise ValueError(f"unknown query sampler {name!r}: use one of {sorted(QUERY_SAMPLERS)}")
-    return QUERY_SAMPLERS[name](**kwargs)  # type: ignore[return-value]
+    return QUERY_SAMPLERS[name](**kwargs)
 
 
 def query_source_kwargs(config: object) -> dict[str, object]:
@@ -208,5 +208,5 @@ def query_source_kwargs(config: object) -> dict[str, object]:
     source = getattr(config, "query_source", "uniform")
     if source == "uniform":
         return {}
-    share = 1.0 if source == "recent" else float(config.query_recent_share)  # type: ignore[attr-defined]
-    return {"recent_window": int(config.query_recent_steps), "recent_share": share}  # type: ignore[attr-defined]
+    share = 1.0 if source == "recent" else float(config.query_recent_share)  # type: ignore[attr-defined]  # a LemurConfig (typed object: this module sits below the config)
+    return {"recent_window": int(config.query_recent_steps), "recent_share": share}  # type: ignore[attr-defined]  # a LemurConfig (typed object: this module sits below the config)

@@ -67,11 +67,11 @@ class VectorRewardModel(TransitionReward):
         return th.stack([model.anchor for model in self.models])
 
     @property
-    def depends_on_weight(self) -> bool:  # type: ignore[override]
+    def depends_on_weight(self) -> bool:  # type: ignore[override]  # a property over the models where the base has a class attribute
         return any(model.config.conditioning == "member_weight" for model in self.models)
 
     @property
-    def cacheable(self) -> bool:  # type: ignore[override]
+    def cacheable(self) -> bool:  # type: ignore[override]  # a property over the models where the base has a class attribute
         return not self.depends_on_weight
 
     def add_teacher(self, model: TeacherRewardModel) -> None:

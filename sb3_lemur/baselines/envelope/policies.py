@@ -171,7 +171,7 @@ class EnvelopeQPolicy(BasePolicy):
         self.q_net_target = self.make_q_net()
         self.q_net_target.load_state_dict(self.q_net.state_dict())
         self.q_net_target.set_training_mode(False)
-        self.optimizer = self.optimizer_class(  # type: ignore[call-arg]
+        self.optimizer = self.optimizer_class(  # type: ignore[call-arg]  # an Adam-like class taking lr, as SB3's policies call it
             self.q_net.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
         )
 

@@ -146,11 +146,11 @@ class EnvelopePopulation(PopulationBase):
         )  # fmt: skip
         self.model.replay_buffer = storage
         self.model.set_logger(self._make_logger("envelope"))
-        self.members: list[EnvelopeMember] = []  # type: ignore[assignment]
+        self.members: list[EnvelopeMember] = []
         self._build_members()
 
     def _build_members(self) -> None:
-        self.members = [EnvelopeMember(self.model, weight) for weight in self.weights]  # type: ignore[misc]
+        self.members = [EnvelopeMember(self.model, weight) for weight in self.weights]
 
     # ------------------------------------------------------------------ structure
     def set_weight(self, index: int, weight: np.ndarray) -> None:
@@ -224,7 +224,7 @@ class EnvelopePopulation(PopulationBase):
         loaded = EnvelopeQ.load(path / "envelope.zip", env=self.env, device=self.model.device)
         loaded.replay_buffer = self.storage
         loaded.set_logger(logger)
-        loaded._last_obs = None  # type: ignore[assignment]  # the env restarts: the next turn resets it
+        loaded._last_obs = None  # the env restarts: the next turn resets it
         self.model = loaded
         self.num_timesteps = state["num_timesteps"]
         self.iteration = state["iteration"]
