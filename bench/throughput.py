@@ -123,7 +123,7 @@ def explorer_steps(args: argparse.Namespace, filled: RelabelingReplayBuffer) -> 
     copy_into_plain(filled, plain.replay_buffer)
     explorer, buffer = make_explorer(env_b, buffer_size=args.buffer + 100_000, seed=0, learning_starts=0)
     n = filled.size()
-    buffer.native_rewards = np.zeros((buffer.buffer_size, 1, filled.reward_dim), dtype=np.float32)
+    buffer.native_rewards = np.zeros((buffer.buffer_size, 1, filled.native_dim), dtype=np.float32)
     for name in ("observations", "next_observations", "actions", "native_rewards", "dones", "timeouts"):
         getattr(buffer, name)[:n] = getattr(filled, name)[:n]
     buffer.episode_ids[:n] = filled.episode_ids[:n]

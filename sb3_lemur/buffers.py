@@ -105,7 +105,7 @@ class RelabelingReplayBuffer(ReplayBuffer):
         return None if self.reward_function is None else self.reward_function.reward_dim
 
     @property
-    def reward_dim(self) -> int:
+    def native_dim(self) -> int:
         """d, the length of the native vector reward (0 until the first ``add``)."""
         return self.native_rewards.shape[-1]
 
@@ -139,10 +139,10 @@ class RelabelingReplayBuffer(ReplayBuffer):
         infos: list[dict[str, Any]],
     ) -> None:
         native = self._native_from_infos(infos)
-        if self.reward_dim == 0:
+        if self.native_dim == 0:
             self.native_rewards = np.zeros((self.buffer_size, self.n_envs, native.shape[1]), dtype=np.float32)
-        elif native.shape[1] != self.reward_dim:
-            raise ValueError(f"info['{self.vector_reward_key}'] has length {native.shape[1]}, expected {self.reward_dim}")
+        elif native.shape[1] != self.native_dim:
+            raise ValueError(f"info['{self.vector_reward_key}'] has length {native.shape[1]}, expected {self.native_dim}")
         pos = self.pos
         self.native_rewards[pos] = native
         self.episode_ids[pos] = self._current_episode

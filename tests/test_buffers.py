@@ -409,7 +409,7 @@ def test_missing_vector_reward_names_the_wrapper(make_buffer):
 def test_vector_reward_of_the_wrong_length(make_buffer, fill):
     buffer = make_buffer(10)
     fill(buffer, [3])
-    assert buffer.reward_dim == 2
+    assert buffer.native_dim == 2
     zeros = np.zeros((1, 2), dtype=np.float32)
     with pytest.raises(ValueError, match="length 3, expected 2"):
         buffer.add(zeros, zeros, zeros, np.zeros(1), np.zeros(1), [{"vector_reward": np.zeros(3)}])

@@ -23,7 +23,7 @@ class EpisodeStore(Protocol):
     observations: np.ndarray  # (buffer_size, n_envs, *obs_shape)
     next_observations: np.ndarray  # (buffer_size, n_envs, *obs_shape)
     actions: np.ndarray  # (buffer_size, n_envs, action_dim)
-    native_rewards: np.ndarray  # (buffer_size, n_envs, reward_dim)
+    native_rewards: np.ndarray  # (buffer_size, n_envs, native_dim)
     episode_ids: np.ndarray  # (buffer_size, n_envs)
     dones: np.ndarray  # (buffer_size, n_envs) 1 where the episode ended (terminated or truncated), as SB3 stores it
     timeouts: np.ndarray  # (buffer_size, n_envs) 1 where it ended by truncation (SB3's handle_timeout_termination)
