@@ -2,9 +2,9 @@
 by its algorithm.
 
 This module sits above the core: it imports the baselines, the core (:mod:`sb3_lemur.lemur` and its parts) never
-imports it. Each runner is :class:`~sb3_lemur.lemur.LEMUR` or a thin subclass that names a baseline's recipes and
-overrides nothing (what differs, e.g. MORAL's pre-MORL stage and active queries or FPbRL's GGF weights, is in the
-recipe's :class:`~sb3_lemur.recipes.RunPart` parts); all share the run directory, checkpoints, resume and
+imports it. Each runner is a thin subclass of :class:`~sb3_lemur.runner.Runner` that names its recipes (LEMUR's, or
+a baseline's) and overrides nothing (what differs, e.g. MORAL's pre-MORL stage and active queries or FPbRL's GGF
+weights, is in the recipe's :class:`~sb3_lemur.recipes.RunPart` parts); all share the run directory, checkpoints, resume and
 ``results.json``.
 """
 
@@ -22,6 +22,7 @@ from sb3_lemur.config import ConfigError, register_section
 from sb3_lemur.lemur import LEMUR
 from sb3_lemur.recipes import Recipe
 from sb3_lemur.run_store import RunStore
+from sb3_lemur.runner import Runner
 
 
 class Algorithm(NamedTuple):
@@ -31,7 +32,7 @@ class Algorithm(NamedTuple):
     :param recipe: its parts and config section
     """
 
-    runner: type[LEMUR]
+    runner: type[Runner]
     recipe: Recipe
 
 
@@ -41,7 +42,7 @@ BASELINE_SECTIONS: dict[str, type] = {"envelope": EnvelopeConfig, "ppo": PPOConf
 for _name, _model in BASELINE_SECTIONS.items():
     register_section(_name, _model)
 
-RUNNERS: tuple[type[LEMUR], ...] = (LEMUR, PbMORL, FPbRL, MORAL)
+RUNNERS: tuple[type[Runner], ...] = (LEMUR, PbMORL, FPbRL, MORAL)
 ALGORITHMS: dict[str, Algorithm] = {
     name: Algorithm(runner, recipe) for runner in RUNNERS for name, recipe in runner.RECIPES.items()
 }
@@ -59,7 +60,7 @@ def algorithm(algo: str) -> Algorithm:
     return ALGORITHMS[algo]
 
 
-def algorithm_class(algo: str) -> type[LEMUR]:
+def algorithm_class(algo: str) -> type[Runner]:
     """The class that runs ``algo`` (built as ``cls(env_id, config, run_dir, seed=..., algo=algo)``).
 
     :param algo: an ``--algo`` name
@@ -68,14 +69,14 @@ def algorithm_class(algo: str) -> type[LEMUR]:
     return algorithm(algo).runner
 
 
-def make_algorithm(algo: str, env_id: str, config: Any, run_dir: str | os.PathLike, **kwargs: Any) -> LEMUR:
+def make_algorithm(algo: str, env_id: str, config: Any, run_dir: str | os.PathLike, **kwargs: Any) -> Runner:
     """A new run of ``algo``.
 
     :param algo: an ``--algo`` name
     :param env_id: the env id
     :param config: the run's configuration
     :param run_dir: its run directory
-    :param kwargs: further keyword arguments of :class:`~sb3_lemur.lemur.LEMUR` (seed, teachers, verbose, ...)
+    :param kwargs: further keyword arguments of :class:`~sb3_lemur.runner.Runner` (seed, teachers, verbose, ...)
     """
     return algorithm_class(algo)(env_id, config, run_dir, algo=algo, **kwargs)
 
@@ -97,9 +98,9 @@ def run_algo(run_dir: str | os.PathLike) -> str:
     return state.get("algo", "oracle" if state.get("oracle") else "lemur")
 
 
-def load_run(run_dir: str | os.PathLike, log_formats: list[str] | None = None, verbose: int = 1) -> LEMUR:
+def load_run(run_dir: str | os.PathLike, log_formats: list[str] | None = None, verbose: int = 1) -> Runner:
     """Restore a run of any algorithm from its newest intact checkpoint (see :meth:`LEMUR.load
-    <sb3_lemur.lemur.LEMUR.load>`), as the class that runs its algorithm.
+    <sb3_lemur.runner.Runner.load>`), as the class that runs its algorithm.
 
     :param run_dir: the run directory
     :param log_formats: SB3 logger formats

@@ -1,5 +1,5 @@
 """The run as its parts see it: :class:`RunContext`, the public members of a run (a
-:class:`~sb3_lemur.lemur.LEMUR` or any runner) that reward sources, populations, recipes, run parts, the run store and
+:class:`~sb3_lemur.runner.Runner`) that reward sources, populations, recipes, run parts, the run store and
 the baselines read and call.
 
 It is a :class:`~typing.Protocol`: the parts type their ``run`` argument with it and never reach further into the

@@ -1,7 +1,7 @@
 """The run store: a run directory's checkpoints as files (written atomically, verified, resumed newest intact first), the
 ``progress.csv`` rows a resume drops, the global RNG states, and the figures of ``results.json`` (front, alignment).
 What goes into a checkpoint is each part's own (the runner's counters, the schedule's, the reward source's, the
-population's, the recipe's parts': see :meth:`LEMUR.save <sb3_lemur.lemur.LEMUR.save>`).
+population's, the recipe's parts': see :meth:`Runner.save <sb3_lemur.runner.Runner.save>`).
 
 The file names here are the saved-run format every version reads: ``checkpoint/`` (``checkpoint.prev`` the one before;
 ``checkpoint.old`` its name in older versions), its state file ``lemur.json``, ``rng.pkl`` and ``buffer.pkl``; beside
@@ -293,7 +293,7 @@ def run_results(run: RunContext, alignment: dict[str, Any] | None, extra: dict[s
     members' front. ``front_set`` says which set the headline is (``"final_members"`` only when the archive is empty)
     and ``front_returns`` whether its returns are true teacher returns or learned ones (human teachers).
 
-    :param run: the run (a :class:`~sb3_lemur.lemur.LEMUR`)
+    :param run: the run (a :class:`~sb3_lemur.runner.Runner`)
     :param alignment: its reward-alignment metrics, or None
     :param extra: the algorithm's own entries
     """

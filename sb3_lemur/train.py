@@ -28,8 +28,8 @@ import yaml
 from sb3_lemur.algorithms import ALGOS, algorithm_class, load_run
 from sb3_lemur.atomic_io import write_atomically
 from sb3_lemur.config import ConfigError, available_algos, load_zoo_config, parse_config, saved_run_config
-from sb3_lemur.lemur import LEMUR
 from sb3_lemur.run_store import ARGS_FILE, CHECKPOINT, CONFIG_FILE, RESULTS_FILE, drop_lost_progress, next_run_dir
+from sb3_lemur.runner import Runner
 from sb3_lemur.safe_paths import path_under
 from sb3_lemur.stopping import STOPPED_EXIT, WRITE_ERROR_EXIT, RunStopped, stop_on_signals
 from sb3_lemur.write_errors import is_write_error, write_error_line
@@ -93,7 +93,7 @@ def check_args(args: argparse.Namespace) -> None:
         raise ConfigError(f"-f/--log-folder {log_folder} is a file: give a folder (created if missing)")
 
 
-def _resume(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
+def _resume(args: argparse.Namespace) -> tuple[Runner, Path, int | None]:
     """``--resume RUN_DIR``: the run as it was started; flags that would change it are refused, ``-n`` is honoured."""
     run_dir = Path(args.resume)
     if not (run_dir / ARGS_FILE).is_file():
@@ -112,7 +112,7 @@ def _resume(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
                 f"--resume continues {run_dir} as it was started ({flag} {saved.get(key)!r}): drop {flag} {given!r}, "
                 "or start a new run without --resume"
             )
-    if LEMUR.checkpoint_dirs(run_dir):
+    if Runner.checkpoint_dirs(run_dir):
         lemur = load_run(run_dir, verbose=args.verbose)
     else:
         # Killed before its first checkpoint: start again from step 0 in the same folder, keeping the labels on disk.
@@ -144,7 +144,7 @@ def _resume(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
     return lemur, run_dir, target
 
 
-def setup(args: argparse.Namespace) -> tuple[LEMUR, Path, int | None]:
+def setup(args: argparse.Namespace) -> tuple[Runner, Path, int | None]:
     """Everything that can fail on user input, turned into one-line ConfigErrors, before any env step.
 
     A new run's folder exists only once its config is valid and its algorithm is built (a failure removes it), so a

@@ -20,7 +20,6 @@ from sb3_lemur.baselines.ggf import RunningReturnEstimate, fairness_metrics, ggf
 from sb3_lemur.baselines.welfare_learner import WELFARE, WelfareRewardLearner
 from sb3_lemur.baselines.welfare_ppo import WelfarePPOPopulation
 from sb3_lemur.config import ConfigError
-from sb3_lemur.lemur import LEMUR
 from sb3_lemur.metrics.alignment import reward_alignment
 from sb3_lemur.morld.evaluation import learned_rewards
 from sb3_lemur.morld.population import MORLDPopulation
@@ -31,6 +30,7 @@ from sb3_lemur.reward_models.training import FitResult
 from sb3_lemur.reward_source import PreferenceRewardSource, RewardSource, preference_source
 from sb3_lemur.run_context import RunContext
 from sb3_lemur.run_store import ALIGNMENT_KEYS
+from sb3_lemur.runner import Runner
 
 # Best-permutation matching of learned components to teachers is tried for at most this many teachers (K! orders).
 MAX_MATCHED_TEACHERS = 5
@@ -251,7 +251,7 @@ RECIPES = {
 }  # fmt: skip
 
 
-class FPbRL(LEMUR):
+class FPbRL(Runner):
     """FPbRL on LEMUR's pipeline (``--algo fpbrl``): LEMUR's loop over the parts of :data:`RECIPES` (the name
     ``load_run`` restores FPbRL runs as; it overrides nothing).
 

@@ -27,7 +27,6 @@ from sb3_lemur.baselines.weight_posterior import BradleyTerryWeightPosterior, se
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.config import ConfigError
 from sb3_lemur.env_util import make_mo_env, make_vec_env
-from sb3_lemur.lemur import LEMUR
 from sb3_lemur.morld.members import make_member
 from sb3_lemur.morld.population import MORLDPopulation
 from sb3_lemur.preferences.datasets import PreferenceDataset
@@ -38,6 +37,7 @@ from sb3_lemur.recipes import Recipe, RunPart, build_morld, member_kwargs
 from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
 from sb3_lemur.reward_source import QuietRewardSource
 from sb3_lemur.run_context import RunContext
+from sb3_lemur.runner import Runner
 from sb3_lemur.safe_paths import path_under
 
 ARTEFACT_DIR = "moral"  # inside the checkpoint folder
@@ -460,7 +460,7 @@ RECIPES = {
 }  # fmt: skip
 
 
-class MORAL(LEMUR):
+class MORAL(Runner):
     """MORAL on LEMUR's pipeline (``--algo moral``): LEMUR's loop over the parts of :data:`RECIPES` (the name
     ``load_run`` restores MORAL runs as; it overrides nothing). Same explorer, teachers, run directory, checkpoints and
     ``results.json`` as LEMUR.

@@ -33,7 +33,6 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_lemur.feedback_channels import preference_data
-from sb3_lemur.lemur import LEMUR
 from sb3_lemur.pooled_learner import POOLED, PooledRewardLearner
 from sb3_lemur.preferences.teachers import TeacherPanel
 from sb3_lemur.recipes import Recipe, morld_population
@@ -43,6 +42,7 @@ from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.reward_models.training import FitResult, PreferenceData
 from sb3_lemur.reward_source import PreferenceRewardSource, RewardSource, preference_source
 from sb3_lemur.run_context import RunContext
+from sb3_lemur.runner import Runner
 
 VARIANTS = ("pbmorl_naive", "pbmorl_utilitarian")
 
@@ -217,7 +217,7 @@ RECIPES = {
 }
 
 
-class PbMORL(LEMUR):
+class PbMORL(Runner):
     """PbMORL-naive / PbMORL-utilitarian on LEMUR's pipeline (same explorer, teachers, query schedule, checkpoints):
     LEMUR's loop with PbMORL's recipe (:data:`RECIPES`).
 
