@@ -55,6 +55,24 @@ class FeedbackReport:
     total: int
 
 
+@dataclass
+class SessionQueries:
+    """A feedback session's queries for one teacher.
+
+    :param first: the first segments of its pairs
+    :param second: their second segments
+    :param step: the env step
+    :param weights: (n, d) the weight each query is asked at, or None (at the teacher's anchor)
+    :param reused: queries an earlier process already had answered at this step (a resumed session)
+    """
+
+    first: SegmentBatch
+    second: SegmentBatch
+    step: int
+    weights: np.ndarray | None
+    reused: int
+
+
 class AsynchronousTeacher(Protocol):
     """A teacher who answers later (a person at the labelling page): it is given the queries, stores its own answers
     in the dataset it is attached to, from another thread, and shows the model's predictions once there is a model.
@@ -101,36 +119,24 @@ class FeedbackChannel:
         """Queries asked and not answered yet (none: a scripted teacher answers at once)."""
         return 0
 
-    def ask(
-        self,
-        first: SegmentBatch,
-        second: SegmentBatch,
-        step: int,
-        weights: np.ndarray | None,
-        reused: int,
-        chunk: int | None,
-        predict: Predict,
-    ) -> FeedbackReport:
-        """Ask the pairs past the first ``reused`` (answered by an earlier process at this step), ``chunk`` at a time,
-        each answer batch on disk before the next is asked.
+    def ask(self, queries: SessionQueries, chunk: int | None, predict: Predict) -> FeedbackReport:
+        """Ask the pairs past the first ``queries.reused`` (answered by an earlier process at this step), ``chunk`` at
+        a time, each answer batch on disk before the next is asked.
 
-        :param first: the first segments of the session's pairs
-        :param second: their second segments
-        :param step: the env step
-        :param weights: (n, d) the weight each query is asked at, or None (at the anchor)
-        :param reused: queries already answered at this step
+        :param queries: the session's queries for this teacher
         :param chunk: queries per ``label`` call (None: all at once)
         :param predict: the fitted model's predictions (unused: a scripted teacher is not shown them)
         """
+        first, second, step, weights = queries.first, queries.second, queries.step, queries.weights
         n_queries = len(first)
         dataset = self.dataset
         answered = 0
-        for begin in range(reused, n_queries, chunk or n_queries):
+        for begin in range(queries.reused, n_queries, chunk or n_queries):
             part = np.arange(begin, min(begin + (chunk or n_queries), n_queries))
             asked = None if weights is None else weights[part]
             labels, used = ask_teacher(self.teacher, first[part], second[part], step, asked)
             answered += dataset.append(first[part], second[part], labels, step, weights=used if dataset.weight_dim else None)
-        return FeedbackReport(asked=n_queries - reused, answered=answered, total=len(dataset))
+        return FeedbackReport(asked=n_queries - queries.reused, answered=answered, total=len(dataset))
 
     def training_data(self, up_to_step: int | None) -> PreferenceData:
         """The labels to fit on: those given at steps up to ``up_to_step`` (a replayed run fits as the original did).
@@ -170,21 +176,12 @@ class AsynchronousChannel(FeedbackChannel):
     def outstanding(self) -> int:
         return self.person.outstanding()
 
-    def ask(
-        self,
-        first: SegmentBatch,
-        second: SegmentBatch,
-        step: int,
-        weights: np.ndarray | None,
-        reused: int,
-        chunk: int | None,
-        predict: Predict,
-    ) -> FeedbackReport:
-        ids = self.person.enqueue(first, second, step, weight=weights)
-        predictions = predict(first, second)
+    def ask(self, queries: SessionQueries, chunk: int | None, predict: Predict) -> FeedbackReport:
+        ids = self.person.enqueue(queries.first, queries.second, queries.step, weight=queries.weights)
+        predictions = predict(queries.first, queries.second)
         if predictions is not None:
             self.person.set_predictions(dict(zip(ids, predictions.tolist())))
-        return FeedbackReport(asked=len(first), answered=0, total=len(self.dataset))
+        return FeedbackReport(asked=len(queries.first), answered=0, total=len(self.dataset))
 
     def training_data(self, up_to_step: int | None) -> PreferenceData:
         # Every answer counts, whenever it came; copied under the lock (the labelling server appends from its thread).
@@ -238,6 +235,7 @@ __all__ = [
     "AsynchronousTeacher",
     "FeedbackChannel",
     "FeedbackReport",
+    "SessionQueries",
     "channel_for",
     "is_asynchronous",
     "preference_data",

@@ -15,6 +15,7 @@ from sb3_lemur.atomic_io import torch_save_atomically
 from sb3_lemur.feedback_channels import (
     FeedbackChannel,
     FeedbackReport,
+    SessionQueries,
     channel_for,
 )
 from sb3_lemur.preferences.datasets import PreferenceDataset
@@ -266,9 +267,8 @@ class PreferenceRewardLearner:
                 continue
             first, second = self.query_sampler.sample_pairs(store, n_queries, self.segment_length, self.query_rng, model)
             weights = self.query_weights(name, n_queries)
-            reports[name] = self.channels[name].ask(
-                first, second, step, weights, reused, self.max_queries_per_call, self._predictor(name)
-            )
+            queries = SessionQueries(first, second, step, weights, reused)
+            reports[name] = self.channels[name].ask(queries, self.max_queries_per_call, self._predictor(name))
         return reports
 
     def update(
