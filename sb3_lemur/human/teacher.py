@@ -205,7 +205,7 @@ class HumanTeacher:
                     self._queries[query_id].state = "labelled"
             self._history = [q for q in history if self._queries[q].state != "queued"]
             self._queue = [q.query_id for q in self._queries.values() if q.state == "queued"]
-            self._next_id = max([*self._queries, *labelled, dataset._next_query_id - 1], default=-1) + 1
+            self._next_id = max([*self._queries, *labelled, dataset.next_query_id - 1], default=-1) + 1
             pending = [self._queries[q] for q in self._queue]
         self._notify(pending)
 

@@ -606,6 +606,11 @@ class PreferenceDataset:
 
     # ------------------------------------------------------------------ in-memory access
 
+    @property
+    def next_query_id(self) -> int:
+        """The id the next query asked of this dataset gets (above every stored and skipped one)."""
+        return self._next_query_id
+
     def __len__(self) -> int:
         return self._size
 
