@@ -39,7 +39,7 @@ EXPLORER_SESSION_STEPS = [0] * 10 + [400] * 10
 # through its buffer file.
 TRIGGER = """
 import errno, os, signal, sys
-from sb3_lemur import lemur, run_store, stopping
+from sb3_lemur import lemur, runner, stopping
 from sb3_lemur.preferences.teachers import ScriptedTeacher
 from sb3_lemur.train import main
 kind, *where = sys.argv[1].split(":")
@@ -73,7 +73,7 @@ elif kind == "save":
         return save(self, *args, **kwargs)
     lemur.LEMUR.save = signalling_save
 elif kind == "enospc":
-    save_to_pkl = run_store.save_to_pkl
+    save_to_pkl = runner.save_to_pkl
     def full_disk_save_to_pkl(path, obj, *args, **kwargs):
         calls[0] += 1
         if calls[0] == int(where[0]):
@@ -81,7 +81,7 @@ elif kind == "enospc":
                 handle.write(b"x" * 4096)
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
         return save_to_pkl(path, obj, *args, **kwargs)
-    run_store.save_to_pkl = full_disk_save_to_pkl
+    runner.save_to_pkl = full_disk_save_to_pkl
 elif kind == "labelfull":
     from sb3_lemur.preferences.datasets import PreferenceDataset
     append = PreferenceDataset.append
