@@ -16,7 +16,7 @@ from sb3_lemur.buffers import MemberBufferView, RelabelingReplayBuffer
 from sb3_lemur.env_util import make_vec_env
 from sb3_lemur.envs import TWO_GOAL_POINT_ID
 from sb3_lemur.envs.two_goal_point import GOAL_A, GOAL_B
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.teacher_model import TeacherRewardModel
 from sb3_lemur.reward_models.vector_reward import VectorRewardModel
 
@@ -409,7 +409,7 @@ def test_missing_vector_reward_names_the_wrapper(make_buffer):
 def test_vector_reward_of_the_wrong_length(make_buffer, fill):
     buffer = make_buffer(10)
     fill(buffer, [3])
-    assert buffer.reward_dim == 2
+    assert buffer.native_dim == 2
     zeros = np.zeros((1, 2), dtype=np.float32)
     with pytest.raises(ValueError, match="length 3, expected 2"):
         buffer.add(zeros, zeros, zeros, np.zeros(1), np.zeros(1), [{"vector_reward": np.zeros(3)}])

@@ -39,7 +39,7 @@ EXPLORER_SESSION_STEPS = [0] * 10 + [400] * 10
 # through its buffer file.
 TRIGGER = """
 import errno, os, signal, sys
-from sb3_lemur import lemur, run_store, stopping
+from sb3_lemur import lemur, runner, stopping
 from sb3_lemur.preferences.teachers import ScriptedTeacher
 from sb3_lemur.train import main
 kind, *where = sys.argv[1].split(":")
@@ -73,7 +73,7 @@ elif kind == "save":
         return save(self, *args, **kwargs)
     lemur.LEMUR.save = signalling_save
 elif kind == "enospc":
-    save_to_pkl = run_store.save_to_pkl
+    save_to_pkl = runner.save_to_pkl
     def full_disk_save_to_pkl(path, obj, *args, **kwargs):
         calls[0] += 1
         if calls[0] == int(where[0]):
@@ -81,7 +81,7 @@ elif kind == "enospc":
                 handle.write(b"x" * 4096)
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
         return save_to_pkl(path, obj, *args, **kwargs)
-    run_store.save_to_pkl = full_disk_save_to_pkl
+    runner.save_to_pkl = full_disk_save_to_pkl
 elif kind == "labelfull":
     from sb3_lemur.preferences.datasets import PreferenceDataset
     append = PreferenceDataset.append
@@ -350,7 +350,7 @@ def test_the_labelling_server_stops_only_once_the_answer_being_stored_is_on_disk
 
 def test_a_single_learner_turn_cut_short_is_left_unfinished_and_the_next_call_finishes_it() -> None:
     """Envelope's and FPbRL's populations (one SB3 learner): a turn a callback stopped is not evaluated or logged."""
-    from sb3_lemur.morld.front import PopulationBase
+    from sb3_lemur.populations import PopulationBase
 
     class Learner:  # collects at most 30 env steps per learn, as if a callback stopped it there
         num_timesteps = 0

@@ -21,7 +21,7 @@ from sb3_lemur.preferences.datasets import PreferenceDataset
 from sb3_lemur.preferences.segments import EpisodeStore, SegmentBatch
 from sb3_lemur.preferences.teachers import EQUAL, PREFERS_FIRST, PREFERS_SECOND, Teacher
 from sb3_lemur.reward_learner import FeedbackReport, PreferenceRewardLearner, asked_on_disk
-from sb3_lemur.reward_models.config import RewardModelConfig
+from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.training import FitResult, PreferenceData
 
 WELFARE = WELFARE_TEACHER
@@ -55,7 +55,7 @@ class WelfareTeacher:
         :param segments: B segments with native rewards
         :param step: environment step (selects each teacher's current weights)
         """
-        return np.stack([t.utilities(segments, step).sum(axis=1) for t in self.teachers], axis=-1)  # type: ignore[attr-defined]
+        return np.stack([t.utilities(segments, step).sum(axis=1) for t in self.teachers], axis=-1)  # type: ignore[attr-defined]  # welfare teachers are scripted teachers (check_has_utilities)
 
     def label(self, first: SegmentBatch, second: SegmentBatch, step: int) -> np.ndarray:
         """:param first: the B first segments
@@ -102,7 +102,7 @@ class WelfareRewardLearner(PreferenceRewardLearner):
         super().__init__(*args, **kwargs)
         self._constructing = False
         if not isinstance(self.vector_reward, WelfareVectorReward):
-            self.vector_reward = WelfareVectorReward()  # no teacher yet (an empty panel)
+            self.vector_reward = WelfareVectorReward()  # type: ignore[assignment]  # no teacher yet; one K-dim welfare reward stands where the base keeps per-teacher models
 
     def omega_for(self, k: int) -> np.ndarray:
         """(k,) the GGF weights while k teachers are active.
@@ -126,9 +126,9 @@ class WelfareRewardLearner(PreferenceRewardLearner):
     @property
     def welfare_model(self) -> WelfareRewardModel:
         """The current welfare reward model."""
-        return self.trainers[WELFARE].model  # type: ignore[return-value]
+        return self.trainers[WELFARE].model  # type: ignore[return-value]  # the welfare trainer's model is a WelfareRewardModel
 
-    def add_teacher(self, teacher: Teacher, config: RewardModelConfig | None = None) -> WelfareRewardModel:  # type: ignore[override]
+    def add_teacher(self, teacher: Teacher, config: RewardModelConfig | None = None) -> WelfareRewardModel:  # type: ignore[override]  # returns the one welfare model, not a per-teacher model
         """Add a teacher: K grows by one, the welfare model is rebuilt with K outputs (refit at the next ``update``).
 
         :param teacher: a teacher with ground-truth ``utilities`` (a :class:`ScriptedTeacher`)
@@ -142,7 +142,7 @@ class WelfareRewardLearner(PreferenceRewardLearner):
         k = len(self.panel)
         omega = self.omega_for(k)
         if not isinstance(self.vector_reward, WelfareVectorReward):
-            self.vector_reward = WelfareVectorReward()
+            self.vector_reward = WelfareVectorReward()  # type: ignore[assignment]  # one K-dim welfare reward stands where the base keeps per-teacher models
         # Generators from the run seed and K, independent of the wall-clock order of earlier events.
         model_seed, trainer_seed = np.random.SeedSequence([self.seed, 2, k]).generate_state(2)
         with th.random.fork_rng(devices=[]):
@@ -157,16 +157,19 @@ class WelfareRewardLearner(PreferenceRewardLearner):
                 self.data_dir / WELFARE, WELFARE, model.obs_dim, model.action_dim, self.segment_length
             )
             self.asked_on_disk[WELFARE] = asked_on_disk(self.datasets[WELFARE])
-        self.trainers[WELFARE] = WelfareTrainer(model, np.random.default_rng(int(trainer_seed)))  # type: ignore[assignment]
+        trainer = WelfareTrainer(model, np.random.default_rng(int(trainer_seed)))  # type: ignore[arg-type]  # PreferenceTrainer's loop over a welfare model's own score
+        self.trainers[WELFARE] = trainer
         self.fitted[WELFARE] = False
-        self.vector_reward.set_model(model)
+        reward = self.vector_reward
+        assert isinstance(reward, WelfareVectorReward)  # made above
+        reward.set_model(model)
         self.join_offsets[teacher.name] = 0 if self._constructing else len(self.datasets[WELFARE])
         return model
 
-    def model(self, name: str) -> WelfareRewardModel:  # type: ignore[override]
+    def model(self, name: str) -> WelfareRewardModel:  # type: ignore[override]  # one welfare model stands for every teacher's
         return self.welfare_model
 
-    def fitted_model(self, name: str) -> WelfareRewardModel | None:  # type: ignore[override]
+    def fitted_model(self, name: str) -> WelfareRewardModel | None:  # type: ignore[override]  # one welfare model stands for every teacher's
         return self.welfare_model if self.fitted.get(WELFARE, False) else None
 
     def welfare_queries_used(self, before_step: int | None = None) -> int:
@@ -221,11 +224,14 @@ class WelfareRewardLearner(PreferenceRewardLearner):
             answered += dataset.append(first[part], second[part], labels, step)
         return {WELFARE: FeedbackReport(asked=n_queries - reused, answered=answered, total=len(dataset))}
 
-    def update(self, epochs: int | None = None, teachers: list[str] | None = None) -> dict[str, FitResult]:
+    def update(
+        self, epochs: int | None = None, teachers: list[str] | None = None, up_to_step: int | None = None
+    ) -> dict[str, FitResult]:
         """Fit the welfare model on every welfare label; the vector reward's version is bumped.
 
         :param epochs: default ``config.epochs_first`` for the model's first fit, else ``config.epochs_update``
         :param teachers: unused (one model learns from every teacher)
+        :param up_to_step: unused (the welfare source fits on every welfare label, see ``WelfareRewardSource``)
         """
         if self.welfare_queries_used() == 0:
             return {}

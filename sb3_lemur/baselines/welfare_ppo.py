@@ -27,7 +27,8 @@ from sb3_lemur.baselines.ggf import RunningReturnEstimate
 from sb3_lemur.baselines.settings import PPOConfig
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.morld.archive import ParetoArchive
-from sb3_lemur.morld.front import FrontReporter, PopulationBase
+from sb3_lemur.morld.reporting import FrontReporter
+from sb3_lemur.populations import PopulationBase
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.scalarization import check_weight
 
@@ -160,7 +161,7 @@ def ppo_batch_size(config: PPOConfig, n_envs: int) -> int:
 
 class WelfarePPOPopulation(PopulationBase):
     """A population of one SB3 PPO member on ``lambda . r_hat`` (FPbRL on continuous actions): ``weights`` is (1, K),
-    lambda; evaluation, reports and logs are the shared :class:`~sb3_lemur.morld.front.FrontReporter`'s, checkpoints
+    lambda; evaluation, reports and logs are the shared :class:`~sb3_lemur.morld.reporting.FrontReporter`'s, checkpoints
     have :class:`~sb3_lemur.morld.population.MORLDPopulation`'s files (no PSA, no transfer: there is one member).
 
     Each turn runs PPO for at least ``steps`` env steps; PPO collects whole rollouts, so a turn may overshoot by up to
@@ -305,7 +306,7 @@ class WelfarePPOPopulation(PopulationBase):
         state: dict[str, Any] = json.loads((path / "population.json").read_text())
         old = self.members[0]
         loaded = PPO.load(path / "member_0.zip", env=self.wrapper, device=self.device)
-        loaded._last_obs = None  # type: ignore[assignment]  # the env restarts: the next learn resets it
+        loaded._last_obs = None  # the env restarts: the next learn resets it
         loaded.set_logger(old.logger)
         self.members[0] = loaded
         self.num_timesteps = state["num_timesteps"]

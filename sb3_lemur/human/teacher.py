@@ -89,7 +89,7 @@ class Query:
         """The side ``"0"`` or ``"1"`` as a batch of one segment (with its absorbing mask when it has one)."""
         mask = self.mask(side)
         return SegmentBatch(
-            *(self.segments[side][f][None] for f in SEGMENT_FIELDS), absorbing=None if mask is None else mask[None]
+            **{f: self.segments[side][f][None] for f in SEGMENT_FIELDS}, absorbing=None if mask is None else mask[None]
         )
 
     def mask(self, side: str) -> np.ndarray | None:
@@ -205,7 +205,7 @@ class HumanTeacher:
                     self._queries[query_id].state = "labelled"
             self._history = [q for q in history if self._queries[q].state != "queued"]
             self._queue = [q.query_id for q in self._queries.values() if q.state == "queued"]
-            self._next_id = max([*self._queries, *labelled, dataset._next_query_id - 1], default=-1) + 1
+            self._next_id = max([*self._queries, *labelled, dataset.next_query_id - 1], default=-1) + 1
             pending = [self._queries[q] for q in self._queue]
         self._notify(pending)
 
@@ -425,9 +425,9 @@ class HumanTeacher:
                         f"query {query_id} was not shown on this page (its clips did not load): only a skip is accepted",
                         "not_shown",
                     )
-                if not skip and now - query.shown_at < self.min_view_s:  # type: ignore[operator]
+                if not skip and now - query.shown_at < self.min_view_s:  # type: ignore[operator]  # shown_at is set once the page showed the query, before any answer is accepted
                     raise NotShown(
-                        f"query {query_id} was answered {now - query.shown_at:.2f} s after its clips loaded: watch them "  # type: ignore[operator]
+                        f"query {query_id} was answered {now - query.shown_at:.2f} s after its clips loaded: watch them "  # type: ignore[operator]  # shown_at is set once the page showed the query
                         f"for at least {self.min_view_s:g} s",
                         "too_soon",
                     )

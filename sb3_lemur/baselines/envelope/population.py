@@ -22,8 +22,9 @@ from sb3_lemur.baselines.envelope.policies import check_discrete
 from sb3_lemur.baselines.settings import EnvelopeConfig
 from sb3_lemur.buffers import RelabelingReplayBuffer
 from sb3_lemur.morld.archive import ParetoArchive
-from sb3_lemur.morld.front import FrontReporter, PopulationBase
+from sb3_lemur.morld.reporting import FrontReporter
 from sb3_lemur.morld.weights import initial_weights
+from sb3_lemur.populations import PopulationBase
 from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.scalarization import check_weight
 
@@ -69,7 +70,7 @@ class EnvelopePopulation(PopulationBase):
     LEMUR's loop drives it like a :class:`MORLDPopulation`: ``train_turn`` lets the Envelope algorithm collect and train
     ``steps`` env steps on the shared buffer, then evaluates every *member* (the network acting with one of the
     ``pop_size`` fixed, evenly spread weights) and logs; ``report``, ``log``, ``evaluate`` and ``learn`` are the
-    shared :class:`~sb3_lemur.morld.front.PopulationBase`'s. There is no PSA and no transfer: the weights never move,
+    shared :class:`~sb3_lemur.populations.PopulationBase`'s. There is no PSA and no transfer: the weights never move,
     and one weight-conditioned network learns them all.
 
     :param env: training VecEnv (Discrete actions) of an MO env wrapped in ``LinearReward``
@@ -145,11 +146,11 @@ class EnvelopePopulation(PopulationBase):
         )  # fmt: skip
         self.model.replay_buffer = storage
         self.model.set_logger(self._make_logger("envelope"))
-        self.members: list[EnvelopeMember] = []  # type: ignore[assignment]
+        self.members: list[EnvelopeMember] = []
         self._build_members()
 
     def _build_members(self) -> None:
-        self.members = [EnvelopeMember(self.model, weight) for weight in self.weights]  # type: ignore[misc]
+        self.members = [EnvelopeMember(self.model, weight) for weight in self.weights]
 
     # ------------------------------------------------------------------ structure
     def set_weight(self, index: int, weight: np.ndarray) -> None:
@@ -223,7 +224,7 @@ class EnvelopePopulation(PopulationBase):
         loaded = EnvelopeQ.load(path / "envelope.zip", env=self.env, device=self.model.device)
         loaded.replay_buffer = self.storage
         loaded.set_logger(logger)
-        loaded._last_obs = None  # type: ignore[assignment]  # the env restarts: the next turn resets it
+        loaded._last_obs = None  # the env restarts: the next turn resets it
         self.model = loaded
         self.num_timesteps = state["num_timesteps"]
         self.iteration = state["iteration"]
