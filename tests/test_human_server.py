@@ -537,22 +537,32 @@ def test_the_page_address_is_kept_in_the_run_folder_owner_only_and_reused(tmp_pa
         server.stop()
 
 
-def test_a_cheetah_clip_follows_the_body_as_it_runs_over_the_floor(monkeypatch):
-    from sb3_lemur.human.clips import use_tracking_camera
-
+def offscreen_gl(monkeypatch) -> None:
     if not os.environ.get("MUJOCO_GL"):
         if ctypes.util.find_library("OSMesa") is None:
             pytest.skip("needs off-screen GL: MUJOCO_GL=egl, or Debian's libosmesa6")
         monkeypatch.setenv("MUJOCO_GL", "osmesa")
 
+
+def cheetah_running_at_5_m_s() -> np.ndarray:
+    """Six MO-HalfCheetah observations whose root x velocity is 5 m/s forward, whatever the legs do."""
     live = make_mo_env("mo-halfcheetah-v5")
     observation, _ = live.reset(seed=1)
     observations = []
     for _ in range(6):
         observation, *_ = live.step(np.ones(6, np.float32))
         observations.append(observation)
+    live.close()
     observations = np.array(observations)
-    observations[:, 8] = 5.0  # the root's x velocity: 5 m/s forward, whatever the legs do
+    observations[:, 8] = 5.0  # the root's x velocity
+    return observations
+
+
+def test_a_cheetah_clip_follows_the_body_as_it_runs_over_the_floor(monkeypatch):
+    from sb3_lemur.human.clips import use_tracking_camera
+
+    offscreen_gl(monkeypatch)
+    observations = cheetah_running_at_5_m_s()
     env = make_mo_env("mo-halfcheetah-v5", render_mode="rgb_array", width=64, height=64)
     env.reset(seed=0)
     assert use_tracking_camera(env)
@@ -563,13 +573,6 @@ def test_a_cheetah_clip_follows_the_body_as_it_runs_over_the_floor(monkeypatch):
     brown = [(f[..., 0].astype(int) - f[..., 2] > 40).sum() for f in (frames[0], frames[-1])]
     assert min(brown) > 0.5 * max(brown) > 0
     env.close()
-
-
-def offscreen_gl(monkeypatch) -> None:
-    if not os.environ.get("MUJOCO_GL"):
-        if ctypes.util.find_library("OSMesa") is None:
-            pytest.skip("needs off-screen GL: MUJOCO_GL=egl, or Debian's libosmesa6")
-        monkeypatch.setenv("MUJOCO_GL", "osmesa")
 
 
 def test_cheetah_frames_are_drawn_at_clip_size_without_shadows_and_still_show_the_body_on_the_floor(monkeypatch):
@@ -592,14 +595,7 @@ def test_cheetah_frames_are_drawn_at_clip_size_without_shadows_and_still_show_th
 
 def test_a_frame_stride_draws_every_kth_step_and_the_body_still_moves_by_every_step(monkeypatch):
     offscreen_gl(monkeypatch)
-    live = make_mo_env("mo-halfcheetah-v5")
-    observation, _ = live.reset(seed=1)
-    observations = []
-    for _ in range(6):
-        observation, *_ = live.step(np.ones(6, np.float32))
-        observations.append(observation)
-    observations = np.array(observations)
-    observations[:, 8] = 5.0  # the root's x velocity
+    observations = cheetah_running_at_5_m_s()
     make = lambda: make_mo_env("mo-halfcheetah-v5", render_mode="rgb_array")  # noqa: E731
     renderer = ClipRenderer(make, fps=15, frame_size=64, frame_stride=2)
     env = renderer.new_env()
