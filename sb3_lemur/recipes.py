@@ -66,10 +66,12 @@ def build_morld(lemur: RunContext, single: bool, kwargs: dict[str, Any] | None =
     config, pop = lemur.config, lemur.config.population
     population_class: type[MORLDPopulation] = MORLDPopulation
     env = lemur.env
+    engine_kwargs: dict[str, Any] = {}
     if pop.engine == "batched":
         # One env per member, seeded from the run seed (member i's env: seed + 1000 + i).
         population_class = BatchedMORLDPopulation
         env = make_vec_env(lemur.env_id, 1 if single else pop.pop_size, seed=lemur.seed + 1000, env_kwargs=config.env_kwargs)
+        engine_kwargs["warmup_turns"] = 0 if single else pop.warmup_turns
     return population_class(
         env, lemur.reward, lemur.eval_env, pop_size=1 if single else pop.pop_size, storage=lemur.buffer,
         exchange_every=pop.exchange_every, update_passes=pop.update_passes, neighborhood_size=pop.neighborhood_size,
@@ -79,7 +81,7 @@ def build_morld(lemur: RunContext, single: bool, kwargs: dict[str, Any] | None =
         relabel=pop.relabel, scalarization=pop.scalarization, eval_episodes=config.eval_episodes, gamma=config.member.gamma,
         teacher_weights=lemur.ground_truth_weights(0), teacher_names=list(lemur.active), ref_point=lemur.active_ref_point(),
         member_kwargs=member_kwargs(config, lemur.env.action_space) if kwargs is None else kwargs, seed=lemur.seed,
-        log_dir=lemur.run_dir, log_formats=lemur.log_formats, verbose=lemur.verbose,
+        log_dir=lemur.run_dir, log_formats=lemur.log_formats, verbose=lemur.verbose, **engine_kwargs,
     )  # fmt: skip
 
 

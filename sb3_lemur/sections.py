@@ -41,6 +41,7 @@ _RANGES: tuple[tuple[str, str], ...] = (
     ("explorer_steps", ">= 0"), ("total_queries", ">= 0"), ("checkpoint_freq", ">= 0"), ("*learning_starts", ">= 0"),
     ("*start_step", ">= 0"), ("*weight_decay", ">= 0"), ("*delta", ">= 0"), ("*homotopy_steps", ">= 0"),
     ("*ent_coef", ">= 0"), ("population.update_passes", ">= 0"), ("population.neighborhood_size", ">= 0"),
+    ("population.warmup_turns", ">= 0"),
     ("reward_model.epochs_update", ">= 0"), ("human.port", ">= 0"), ("human.min_view_s", ">= 0"),
     ("*validation_fraction", "[0, 1)"), ("*early_stopping_patience", ">= 0"), ("query_recent_share", "[0, 1]"),
     ("feedback_steps", ">= 0"),

@@ -232,3 +232,30 @@ def test_batched_engine_config_errors() -> None:
         load_zoo_config("lemur", ENV_ID, overrides=["population.engine:fused"])
     with pytest.raises(ConfigError, match="shared_buffer: false needs population.engine: sequential"):
         load_zoo_config("lemur", ENV_ID, overrides=["population.engine:batched", "population.shared_buffer:false"])
+    with pytest.raises(ConfigError, match="population.warmup_turns applies to population.engine: batched only"):
+        load_zoo_config("lemur", ENV_ID, overrides=["population.warmup_turns:2"])
+    with pytest.raises(ConfigError, match="population.warmup_turns must be >= 0, got -1"):
+        load_zoo_config("lemur", ENV_ID, overrides=["population.engine:batched", "population.warmup_turns:-1"])
+
+
+def test_warmup_turns_train_one_member_at_a_time_and_hand_its_actor_on(tmp_path) -> None:
+    population = make_batched(pop_size=2, warmup_turns=2, neighborhood_size=2, log_dir=str(tmp_path), log_formats=["csv"])
+    population.learn(200)  # the first solo turn: member 0 alone, in both envs
+    assert [m.num_timesteps for m in population.members] == [200, 0]
+    assert population.members[0]._n_updates == 100  # one gradient step per env step once the buffer holds > 100
+    assert population.members[1]._n_updates == population.update_passes  # the waiting member's passes after the turn
+    # MORL/D's transfer of the first iteration: the trained actor is now member 1's.
+    for a, b in zip(population.members[0].actor.parameters(), population.members[1].actor.parameters(), strict=True):
+        assert th.equal(a, b)
+    population.learn(200)  # the second solo turn: member 1
+    assert [m.num_timesteps for m in population.members] == [200, 200]
+    population.learn(200)  # warm-up over: both act at once, one gradient step per own env step each
+    assert [m.num_timesteps for m in population.members] == [300, 300]
+    assert population.members[0]._n_updates == 100 + population.update_passes + 100
+    assert population.storage.pos == 300 and population.storage.n_envs == 2
+    progress = (tmp_path / "progress.csv").read_text().splitlines()
+    header = progress[0].split(",")
+    last = dict(zip(header, progress[-1].split(","), strict=True))
+    assert float(last["train/member_1/own_env_steps"]) == 300
+    assert float(last["train/member_0/gradient_steps"]) == 100 + population.update_passes + 100
+    assert "validation/member_0/gt_teacher_0_return" in header  # its true return per teacher, for reporting

@@ -159,8 +159,14 @@ class BatchedMORLDPopulation(MORLDPopulation):
     :param env: a VecEnv with one env per member (``num_envs == pop_size``)
     :param reward_function: as :class:`MORLDPopulation`
     :param eval_env: as :class:`MORLDPopulation`
+    With ``warmup_turns`` > 0 the first turns are solo turns, as the sequential engine's: the turn's member acts in
+    all N envs and takes one gradient step per env step (SB3's own ``train``), the others ``update_passes`` after it, and
+    then evaluation, transfer and PSA as after any turn. ``warmup_turns = pop_size`` is MORL/D's first iteration, whose
+    weight transfer hands each trained actor on to its untrained neighbours; all members act at once after it.
+
     :param storage: a buffer to share; regrouped into ``pop_size`` columns if it has another number
     :param shared_minibatch: one index set for all members per gradient step instead of one each
+    :param warmup_turns: solo turns before all members act at once
     :param kwargs: the other :class:`MORLDPopulation` arguments
     """
 
@@ -171,8 +177,11 @@ class BatchedMORLDPopulation(MORLDPopulation):
         eval_env: Any,
         storage: RelabelingReplayBuffer | None = None,
         shared_minibatch: bool = False,
+        warmup_turns: int = 0,
         **kwargs: Any,
     ):
+        if warmup_turns < 0:
+            raise ValueError(f"warmup_turns must be >= 0, got {warmup_turns}")
         pop_size = int(kwargs.get("pop_size", 6))
         if not isinstance(env.action_space, spaces.Box):
             raise ValueError(CONTINUOUS_ONLY_MESSAGE.format(space=env.action_space))
@@ -187,6 +196,7 @@ class BatchedMORLDPopulation(MORLDPopulation):
             storage = regroup_columns(storage, pop_size)
         super().__init__(env, reward_function, eval_env, storage=storage, **kwargs)
         self.shared_minibatch = shared_minibatch
+        self.warmup_turns = warmup_turns
         self.stacked = StackedSAC(self.members)
         self._last_obs: np.ndarray | None = None
         self._iterations = 0
@@ -194,11 +204,13 @@ class BatchedMORLDPopulation(MORLDPopulation):
     def _collect_and_train(self, index: int, steps: int, callback: BaseCallback | None) -> int:
         """All members collect ``ceil(steps / N)`` env steps each and learn in fused updates.
 
-        :param index: unused (no member is selected)
+        :param index: the turn's member (used by a solo turn only)
         :param steps: env steps over all members
         :param callback: SB3 callback, called once per iteration (N env steps); its model is member 0
         :return: env steps collected
         """
+        if self.iteration * self.pop_size + index < self.warmup_turns:
+            return self._solo_turn(index, steps, callback)
         n, storage, env = self.pop_size, self.storage, self.env
         first = self.members[0]
         train_freq = first.train_freq.frequency
@@ -247,4 +259,63 @@ class BatchedMORLDPopulation(MORLDPopulation):
             member._n_updates += updates
         if callback is not None:
             callback.on_training_end()
+        return done_iterations * n
+
+    def _solo_turn(self, index: int, steps: int, callback: BaseCallback | None) -> int:
+        """Member ``index`` alone acts in all N envs for ``ceil(steps / N)`` iterations and learns with SB3's ``train``
+        (``gradient_steps`` per ``train_freq`` of its env steps, as in a sequential turn); then every other member takes
+        ``update_passes`` gradient steps.
+
+        :param index: the turn's member
+        :param steps: env steps (over all N envs)
+        :param callback: SB3 callback, called once per iteration; its model is the turn's member
+        :return: env steps collected
+        """
+        n, storage, env = self.pop_size, self.storage, self.env
+        member = self.members[index]
+        train_freq = member.train_freq.frequency
+        gradient_steps = member.gradient_steps if member.gradient_steps >= 0 else train_freq
+        low, high = env.action_space.low, env.action_space.high  # type: ignore[attr-defined]  # a Box (check_batched_engine)
+        if callback is not None:
+            callback.init_callback(member)
+            callback.on_training_start(locals(), globals())
+        if self._last_obs is None:
+            self._last_obs = env.reset()  # type: ignore[assignment]  # a VecEnv observation array
+            storage.start_new_episodes()
+        iterations = math.ceil(steps / n)
+        done_iterations = owed = 0
+        stopped = False
+        while done_iterations < iterations and not stopped:
+            done_iterations += 1
+            if storage.size() * storage.n_envs < self.learning_starts:
+                buffer_actions = np.stack([2.0 * (member.action_space.sample() - low) / (high - low) - 1.0 for _ in range(n)])
+            else:
+                with th.no_grad():
+                    observations = member.policy.obs_to_tensor(self._last_obs)[0]
+                    buffer_actions = member.actor(observations, deterministic=False).cpu().numpy()
+            new_obs, rewards, dones, infos = env.step(low + 0.5 * (buffer_actions + 1.0) * (high - low))
+            next_obs = np.array(new_obs, copy=True)
+            for i, done in enumerate(dones):
+                if done and infos[i].get("terminal_observation") is not None:
+                    next_obs[i] = infos[i]["terminal_observation"]
+            storage.add(self._last_obs, next_obs, buffer_actions, rewards, dones, infos)  # type: ignore[arg-type]  # reset before the first step: not None
+            self._last_obs = new_obs  # type: ignore[assignment]  # a VecEnv observation array
+            member.num_timesteps += n
+            if callback is not None:
+                callback.update_locals(locals())
+                if not callback.on_step():
+                    stopped = True
+            if storage.size() * storage.n_envs > self.learning_starts:
+                owed += n
+                if owed >= train_freq:
+                    member.train(gradient_steps=gradient_steps * (owed // train_freq), batch_size=member.batch_size)
+                    owed %= train_freq
+        if callback is not None:
+            callback.on_training_end()
+        if done_iterations < iterations:
+            return done_iterations * n
+        ready = storage.size() * storage.n_envs >= max(1, self.learning_starts)
+        for other_index, other in enumerate(self.members):
+            if other_index != index and self.update_passes > 0 and ready:
+                other.train(gradient_steps=self.update_passes, batch_size=other.batch_size)
         return done_iterations * n

@@ -263,21 +263,31 @@ class FrontReporter:
             out["success_rate"] = float(np.mean(rates))
         return out
 
-    def log(self, weights: np.ndarray, num_timesteps: int, iteration: int) -> None:
+    def log(
+        self, weights: np.ndarray, num_timesteps: int, iteration: int, member_steps: list[tuple[int, int]] | None = None
+    ) -> None:
         """Record the last evaluation through the SB3 logger and dump it.
 
         :param weights: (N, m) the members' weights
         :param num_timesteps: the population's env steps
         :param iteration: the population's iteration
+        :param member_steps: each member's own env steps and gradient steps so far, logged per member (how an engine
+            spreads its experience and updates over the members)
         """
         logger = self.logger
         logger.record("population/env_steps", num_timesteps)
         logger.record("population/iteration", iteration)
         logger.record("population/archive_size", len(self.archive))
+        for i, (own_steps, gradient_steps) in enumerate(member_steps or []):
+            logger.record(f"train/member_{i}/own_env_steps", own_steps)
+            logger.record(f"train/member_{i}/gradient_steps", gradient_steps)
         for i, evaluation in enumerate(self.evaluations):
             for j, name in enumerate(self.objective_names):
                 logger.record(f"eval/member_{i}/learned_return_{name}", float(evaluation.learned_return[j]))
                 logger.record(f"eval/member_{i}/weight_{name}", float(weights[i, j]))
+            if evaluation.teacher_return is not None:  # reporting only: the member's true teacher returns
+                for j, name in enumerate(self.teacher_names):
+                    logger.record(f"validation/member_{i}/gt_teacher_{name}_return", float(evaluation.teacher_return[j]))
         report = self.report(weights, num_timesteps)
         if "front" in report:
             front = np.asarray(report["front"])
