@@ -13,9 +13,13 @@ and written to ``--out/<side>-<variant>-s<seed>.json``; a rerun skips finished j
 
     python bench/sample_efficiency.py                                 # ours:default and peer:default, seeds 0 1
     python bench/sample_efficiency.py --runs ours:sb3 ours:sb3+q_lr --seeds 0
+    python bench/sample_efficiency.py --runs ours:default@batched peer:default   # our batched engine against the peer
 
 The last line is one JSON object: ``{"ours": {"hypervolume", "env_steps", ...}, "peer": {...}, "ratio": ..., "runs": ...}``
-with ``ratio`` = HV ours / HV peer (means over seeds) for the first ours and the first peer run asked for.
+with ``ratio`` = HV ours / HV peer (means over seeds) for the first ours and the first peer run asked for, and
+``time_ratio``: the wall time our run needs to first reach the peer's final hypervolume (on its own evaluation after
+each turn), over the peer's wall time for its whole run. ``ours:<variant>@<engine>`` picks our population engine
+(``sequential``, ``batched``, ``batched-warmup``: batched after a first iteration of solo turns).
 """
 
 from __future__ import annotations
@@ -60,6 +64,12 @@ OURS: dict[str, dict[str, Any]] = {
 }
 # What zoo_configs/lemur.yml's MO-HalfCheetah block now uses (the bench's "default").
 ALIASES = {"default": "q_lr+ent_lr+auto_entropy+init"}
+# Our population engines: a run "ours:<variant>@<engine>" trains the variant's members with that engine.
+ENGINES: dict[str, dict[str, Any]] = {
+    "sequential": dict(),
+    "batched": dict(engine="batched"),
+    "batched-warmup": dict(engine="batched", warmup_turns=6),
+}
 # The peer's variants: MOSAC arguments. "default" is morl-baselines' (q_lr 1e-3) at batch 256; "paper" the paper's
 # Appendix E values on Cheetah (Q LR 3e-4, batch 1024).
 PEER: dict[str, dict[str, Any]] = {
@@ -109,22 +119,27 @@ def evaluate_front(act, env_id: str, episodes: int, seed: int) -> list[list[floa
 
 def run_ours(variant: str, args: argparse.Namespace, seed: int) -> dict[str, Any]:
     from sb3_lemur.env_util import make_mo_env, make_vec_env
+    from sb3_lemur.morld.batched import BatchedMORLDPopulation
     from sb3_lemur.morld.evaluation import greedy_action
     from sb3_lemur.morld.population import MORLDPopulation
     from sb3_lemur.reward_models.oracle import GroundTruthTeacherReward
 
+    variant, _, engine = variant.partition("@")
+    options = dict(ENGINES[engine or "sequential"])
     kwargs = dict(batch_size=256, learning_starts=1000, policy_kwargs=dict(net_arch=[256, 256]))
     kwargs.update(OURS[variant])
-    population = MORLDPopulation(
-        make_vec_env(args.env, 1, seed=seed), GroundTruthTeacherReward(TEACHERS), make_mo_env(args.env), pop_size=6,
-        buffer_size=args.steps + 1000, exchange_every=args.exchange, update_passes=10, transfer=False, gamma=0.99,
-        teacher_weights=TEACHERS, ref_point=REF_POINT, member_kwargs=kwargs, seed=seed,
+    batched = options.pop("engine", None) == "batched"
+    population_class = BatchedMORLDPopulation if batched else MORLDPopulation
+    population = population_class(
+        make_vec_env(args.env, 6 if batched else 1, seed=seed), GroundTruthTeacherReward(TEACHERS), make_mo_env(args.env),
+        pop_size=6, buffer_size=args.steps + 1000, exchange_every=args.exchange, update_passes=10, transfer=False,
+        gamma=0.99, teacher_weights=TEACHERS, ref_point=REF_POINT, member_kwargs=kwargs, seed=seed, **options,
     )  # fmt: skip
     start = time.perf_counter()
-    curve = []
+    curve = []  # [env steps, wall seconds since the start, hypervolume of the population's own evaluation]
     while population.num_timesteps < args.steps:
         population.train_turn(min(args.exchange, args.steps - population.num_timesteps))
-        curve.append([population.num_timesteps, population.report().get("hypervolume")])
+        curve.append([population.num_timesteps, time.perf_counter() - start, population.report().get("hypervolume")])
     wall = time.perf_counter() - start
     front = [
         evaluate_front(lambda obs, m=member: greedy_action(m.policy, obs), args.env, args.eval_episodes, 10_000)
@@ -139,6 +154,7 @@ def run_ours(variant: str, args: argparse.Namespace, seed: int) -> dict[str, Any
         "curve": curve,
         "front": front,
         "member_kwargs": {k: v for k, v in kwargs.items() if k != "policy_kwargs"},
+        "engine": engine or "sequential",
     }
 
 
@@ -206,6 +222,8 @@ def summary(runs: list[str], args: argparse.Namespace) -> dict[str, Any]:
             "env_steps": int(np.mean([r["env_steps"] for r in rows])),
             "per_s": float(np.mean([r["per_s"] for r in rows])),
             "fronts": [r["front"] for r in rows],
+            "wall_s": float(np.mean([r["wall_s"] for r in rows])),
+            "curves": [r.get("curve") for r in rows],
         }
     out: dict[str, Any] = {"env": args.env, "ref_point": REF_POINT.tolist(), "runs": table}
     ours = next((table[r] for r in runs if r.startswith("ours:") and r in table), None)
@@ -217,7 +235,29 @@ def summary(runs: list[str], args: argparse.Namespace) -> dict[str, Any]:
     if ours is not None and peer is not None:
         out["ratio"] = ours["hypervolume"] / peer["hypervolume"] if peer["hypervolume"] > 0 else None
         out["speed_ratio"] = ours["per_s"] / peer["per_s"]
+        # Time to front: the wall time at which each of our seeds first reaches the peer's final hypervolume (mean over
+        # seeds) on its own evaluations after each turn, against the peer's wall time for its whole run.
+        reached = [time_to(curve, peer["hypervolume"]) for curve in ours["curves"] if curve]
+        out["time_to_peer_hypervolume_s"] = reached
+        if reached and all(t is not None for t in reached):
+            out["time_ratio"] = float(np.mean(reached)) / peer["wall_s"]
     return out
+
+
+def resolve_alias(run: str) -> str:
+    """``ours:default@batched`` -> ``ours:<the default's variant>@batched``; peer runs as they are."""
+    if not run.startswith("ours:"):
+        return run
+    variant, at, engine = run[5:].partition("@")
+    return f"ours:{ALIASES.get(variant, variant)}{at}{engine}"
+
+
+def time_to(curve: list[list[float]], target: float) -> float | None:
+    """Wall seconds at the first point of ``curve`` ([steps, seconds, hypervolume] rows) at or above ``target``."""
+    for _, seconds, hv in curve:
+        if hv is not None and hv >= target:
+            return float(seconds)
+    return None
 
 
 def main() -> None:
@@ -234,13 +274,18 @@ def main() -> None:
     parser.add_argument("--job", help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    args.runs = [f"ours:{ALIASES.get(r[5:], r[5:])}" if r.startswith("ours:") else r for r in args.runs]
-    if args.job and args.job.startswith("ours:"):
-        args.job = f"ours:{ALIASES.get(args.job[5:], args.job[5:])}"
+    args.runs = [resolve_alias(r) for r in args.runs]
+    if args.job:
+        args.job = resolve_alias(args.job)
     for run in args.runs:
         side, _, variant = run.partition(":")
-        if variant not in (OURS if side == "ours" else PEER if side == "peer" else {}):
-            parser.error(f"--runs {run!r}: use ours:<{'|'.join(OURS)}> or peer:<{'|'.join(PEER)}>")
+        variant, _, engine = variant.partition("@")
+        if variant not in (OURS if side == "ours" else PEER if side == "peer" else {}) or (
+            engine and (side != "ours" or engine not in ENGINES)
+        ):
+            parser.error(
+                f"--runs {run!r}: use ours:<{'|'.join(OURS)}>[@<{'|'.join(ENGINES)}>] or peer:<{'|'.join(PEER)}>"
+            )
     Path(args.out).mkdir(parents=True, exist_ok=True)
     if args.job:
         job(args)
