@@ -31,8 +31,8 @@ import torch as th
 import sb3_lemur.lemur as lemur_module
 from sb3_lemur.config import load_zoo_config
 from sb3_lemur.lemur import LEMUR
-from sb3_lemur.morld.reporting import FrontReporter
 from sb3_lemur.morld.population import MORLDPopulation
+from sb3_lemur.morld.reporting import FrontReporter
 from sb3_lemur.reward_learner import PreferenceRewardLearner
 
 SECONDS: dict[str, float] = defaultdict(float)

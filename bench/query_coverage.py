@@ -371,6 +371,10 @@ ROWS = {
     "run_disagreement": Row("run", sampler="disagreement"),
     "run_mixture_early_disagreement": Row("run", "early", "mixture", "disagreement"),
     "run_unnormalised": Row("run", model=(("normalize_inputs", False),)),
+    # L2 weight decay on the reward model: a smaller extrapolation off the data (keeping still's zero actions)
+    "run_mixture_early_wd1e-4": Row("run", "early", "mixture", model=(("weight_decay", 1e-4),)),
+    "run_mixture_early_wd1e-3": Row("run", "early", "mixture", model=(("weight_decay", 1e-3),)),
+    "run_mixture_early_disagreement_wd1e-3": Row("run", "early", "mixture", "disagreement", model=(("weight_decay", 1e-3),)),
     "run_pre30k": Row("pre30000+run"),
     "run_pre30k_mixture_early": Row("pre30000+run", "early", "mixture"),
     # the paper's main ablation at equal labels

@@ -283,9 +283,7 @@ def main() -> None:
         if variant not in (OURS if side == "ours" else PEER if side == "peer" else {}) or (
             engine and (side != "ours" or engine not in ENGINES)
         ):
-            parser.error(
-                f"--runs {run!r}: use ours:<{'|'.join(OURS)}>[@<{'|'.join(ENGINES)}>] or peer:<{'|'.join(PEER)}>"
-            )
+            parser.error(f"--runs {run!r}: use ours:<{'|'.join(OURS)}>[@<{'|'.join(ENGINES)}>] or peer:<{'|'.join(PEER)}>")
     Path(args.out).mkdir(parents=True, exist_ok=True)
     if args.job:
         job(args)
