@@ -156,14 +156,14 @@ class BatchedMORLDPopulation(MORLDPopulation):
     apply here). The stacked state is pulled from the members at the start of a turn and pushed back at its end, so
     the members remain ordinary SB3 ``SAC`` objects for ``predict``, evaluation, transfer, the archive and zips.
 
-    :param env: a VecEnv with one env per member (``num_envs == pop_size``)
-    :param reward_function: as :class:`MORLDPopulation`
-    :param eval_env: as :class:`MORLDPopulation`
     With ``warmup_turns`` > 0 the first turns are solo turns, as the sequential engine's: the turn's member acts in
     all N envs and takes one gradient step per env step (SB3's own ``train``), the others ``update_passes`` after it, and
     then evaluation, transfer and PSA as after any turn. ``warmup_turns = pop_size`` is MORL/D's first iteration, whose
     weight transfer hands each trained actor on to its untrained neighbours; all members act at once after it.
 
+    :param env: a VecEnv with one env per member (``num_envs == pop_size``)
+    :param reward_function: as :class:`MORLDPopulation`
+    :param eval_env: as :class:`MORLDPopulation`
     :param storage: a buffer to share; regrouped into ``pop_size`` columns if it has another number
     :param shared_minibatch: one index set for all members per gradient step instead of one each
     :param warmup_turns: solo turns before all members act at once
