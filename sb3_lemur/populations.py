@@ -197,7 +197,7 @@ class PopulationBase:
     def log(self) -> None:
         """Record the last evaluation through the SB3 logger and dump it."""
         member_steps = [(int(m.num_timesteps), int(getattr(m, "_n_updates", 0))) for m in self.members]
-        self.front.log(self.weights, self.num_timesteps, self.iteration, member_steps)
+        self.front.log(self.weights, self.num_timesteps, self.iteration, member_steps, self.timings)
 
     def learn(self, total_timesteps: int, callback: BaseCallback | None = None, progress_bar: bool = False) -> PopulationBase:
         """Train for ``total_timesteps`` more environment steps (over all members).

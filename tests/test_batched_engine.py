@@ -259,3 +259,4 @@ def test_warmup_turns_train_one_member_at_a_time_and_hand_its_actor_on(tmp_path)
     assert float(last["train/member_1/own_env_steps"]) == 300
     assert float(last["train/member_0/gradient_steps"]) == 100 + population.update_passes + 100
     assert "validation/member_0/gt_teacher_0_return" in header  # its true return per teacher, for reporting
+    assert 0 < float(last["time/train_seconds"]) and 0 < float(last["time/eval_seconds"])  # time to front, per turn

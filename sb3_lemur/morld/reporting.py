@@ -264,7 +264,12 @@ class FrontReporter:
         return out
 
     def log(
-        self, weights: np.ndarray, num_timesteps: int, iteration: int, member_steps: list[tuple[int, int]] | None = None
+        self,
+        weights: np.ndarray,
+        num_timesteps: int,
+        iteration: int,
+        member_steps: list[tuple[int, int]] | None = None,
+        timings: dict[str, float] | None = None,
     ) -> None:
         """Record the last evaluation through the SB3 logger and dump it.
 
@@ -273,11 +278,14 @@ class FrontReporter:
         :param iteration: the population's iteration
         :param member_steps: each member's own env steps and gradient steps so far, logged per member (how an engine
             spreads its experience and updates over the members)
+        :param timings: seconds spent so far by stage (``train_seconds``, ``eval_seconds``), logged as ``time/<key>``
         """
         logger = self.logger
         logger.record("population/env_steps", num_timesteps)
         logger.record("population/iteration", iteration)
         logger.record("population/archive_size", len(self.archive))
+        for key, seconds in (timings or {}).items():
+            logger.record(f"time/{key}", float(seconds))
         for i, (own_steps, gradient_steps) in enumerate(member_steps or []):
             logger.record(f"train/member_{i}/own_env_steps", own_steps)
             logger.record(f"train/member_{i}/gradient_steps", gradient_steps)
