@@ -234,13 +234,7 @@ class BatchedMORLDPopulation(MORLDPopulation):
                 buffer_actions = np.stack([2.0 * (m.action_space.sample() - low) / (high - low) - 1.0 for m in self.members])
             else:
                 buffer_actions = self.stacked.act(self._last_obs)  # type: ignore[arg-type]  # reset before the first step: not None
-            new_obs, rewards, dones, infos = env.step(low + 0.5 * (buffer_actions + 1.0) * (high - low))
-            next_obs = np.array(new_obs, copy=True)
-            for i, done in enumerate(dones):
-                if done and infos[i].get("terminal_observation") is not None:
-                    next_obs[i] = infos[i]["terminal_observation"]
-            storage.add(self._last_obs, next_obs, buffer_actions, rewards, dones, infos)  # type: ignore[arg-type]  # reset before the first step: not None
-            self._last_obs = new_obs  # type: ignore[assignment]  # a VecEnv observation array
+            self._step(buffer_actions)
             for member in self.members:
                 member.num_timesteps += 1
             self._iterations += 1
@@ -260,6 +254,21 @@ class BatchedMORLDPopulation(MORLDPopulation):
         if callback is not None:
             callback.on_training_end()
         return done_iterations * n
+
+    def _step(self, buffer_actions: np.ndarray) -> None:
+        """Step every env with its row of ``buffer_actions`` (in [-1, 1]) and store the N transitions.
+
+        :param buffer_actions: (N, action_dim) squashed actions, as SB3 stores them
+        """
+        env = self.env
+        low, high = env.action_space.low, env.action_space.high  # type: ignore[attr-defined]  # a Box (check_batched_engine)
+        new_obs, rewards, dones, infos = env.step(low + 0.5 * (buffer_actions + 1.0) * (high - low))
+        next_obs = np.array(new_obs, copy=True)
+        for i, done in enumerate(dones):
+            if done and infos[i].get("terminal_observation") is not None:
+                next_obs[i] = infos[i]["terminal_observation"]
+        self.storage.add(self._last_obs, next_obs, buffer_actions, rewards, dones, infos)  # type: ignore[arg-type]  # reset before the first step: not None
+        self._last_obs = new_obs  # type: ignore[assignment]  # a VecEnv observation array
 
     def _solo_turn(self, index: int, steps: int, callback: BaseCallback | None) -> int:
         """Member ``index`` alone acts in all N envs for ``ceil(steps / N)`` iterations and learns with SB3's ``train``
@@ -293,13 +302,7 @@ class BatchedMORLDPopulation(MORLDPopulation):
                 with th.no_grad():
                     observations = member.policy.obs_to_tensor(self._last_obs)[0]
                     buffer_actions = member.actor(observations, deterministic=False).cpu().numpy()
-            new_obs, rewards, dones, infos = env.step(low + 0.5 * (buffer_actions + 1.0) * (high - low))
-            next_obs = np.array(new_obs, copy=True)
-            for i, done in enumerate(dones):
-                if done and infos[i].get("terminal_observation") is not None:
-                    next_obs[i] = infos[i]["terminal_observation"]
-            storage.add(self._last_obs, next_obs, buffer_actions, rewards, dones, infos)  # type: ignore[arg-type]  # reset before the first step: not None
-            self._last_obs = new_obs  # type: ignore[assignment]  # a VecEnv observation array
+            self._step(buffer_actions)
             member.num_timesteps += n
             if callback is not None:
                 callback.update_locals(locals())
