@@ -211,27 +211,21 @@ class BatchedMORLDPopulation(MORLDPopulation):
         """
         if self.iteration * self.pop_size + index < self.warmup_turns:
             return self._solo_turn(index, steps, callback)
-        n, storage, env = self.pop_size, self.storage, self.env
+        n, storage = self.pop_size, self.storage
         first = self.members[0]
         train_freq = first.train_freq.frequency
         gradient_steps = first.gradient_steps if first.gradient_steps >= 0 else train_freq
         batch_size = first.batch_size
-        low, high = env.action_space.low, env.action_space.high  # type: ignore[attr-defined]  # the batched engine's actions are a Box (check_batched_engine)
         self.stacked.members = self.members  # load_members may have replaced them
         self.stacked.pull()
-        if callback is not None:
-            callback.init_callback(first)
-            callback.on_training_start(locals(), globals())
-        if self._last_obs is None:
-            self._last_obs = env.reset()  # type: ignore[assignment]  # a VecEnv observation array
-            storage.start_new_episodes()
+        self._begin_turn(first, callback)
         iterations = math.ceil(steps / n)
         updates = done_iterations = 0
         stopped = False
         while done_iterations < iterations and not stopped:
             done_iterations += 1
             if storage.size() * storage.n_envs < self.learning_starts:
-                buffer_actions = np.stack([2.0 * (m.action_space.sample() - low) / (high - low) - 1.0 for m in self.members])
+                buffer_actions = self._random_actions(self.members)
             else:
                 buffer_actions = self.stacked.act(self._last_obs)  # type: ignore[arg-type]  # reset before the first step: not None
             self._step(buffer_actions)
@@ -254,6 +248,28 @@ class BatchedMORLDPopulation(MORLDPopulation):
         if callback is not None:
             callback.on_training_end()
         return done_iterations * n
+
+    def _begin_turn(self, model: Any, callback: BaseCallback | None) -> None:
+        """Start the turn's callback on ``model`` and reset the envs before the first turn.
+
+        :param model: the SB3 algorithm the callback sees
+        :param callback: SB3 callback or None
+        """
+        if callback is not None:
+            callback.init_callback(model)
+            callback.on_training_start(locals(), globals())
+        if self._last_obs is None:
+            self._last_obs = self.env.reset()  # type: ignore[assignment]  # a VecEnv observation array
+            self.storage.start_new_episodes()
+
+    def _random_actions(self, models: list[Any]) -> np.ndarray:
+        """One uniformly random action per env, drawn from each env's model's action space (its own generator), squashed
+        to [-1, 1] as SB3 stores actions.
+
+        :param models: the model acting in each env
+        """
+        low, high = self.env.action_space.low, self.env.action_space.high  # type: ignore[attr-defined]  # a Box (check_batched_engine)
+        return np.stack([2.0 * (m.action_space.sample() - low) / (high - low) - 1.0 for m in models])
 
     def _step(self, buffer_actions: np.ndarray) -> None:
         """Step every env with its row of ``buffer_actions`` (in [-1, 1]) and store the N transitions.
@@ -280,24 +296,18 @@ class BatchedMORLDPopulation(MORLDPopulation):
         :param callback: SB3 callback, called once per iteration; its model is the turn's member
         :return: env steps collected
         """
-        n, storage, env = self.pop_size, self.storage, self.env
+        n, storage = self.pop_size, self.storage
         member = self.members[index]
         train_freq = member.train_freq.frequency
         gradient_steps = member.gradient_steps if member.gradient_steps >= 0 else train_freq
-        low, high = env.action_space.low, env.action_space.high  # type: ignore[attr-defined]  # a Box (check_batched_engine)
-        if callback is not None:
-            callback.init_callback(member)
-            callback.on_training_start(locals(), globals())
-        if self._last_obs is None:
-            self._last_obs = env.reset()  # type: ignore[assignment]  # a VecEnv observation array
-            storage.start_new_episodes()
+        self._begin_turn(member, callback)
         iterations = math.ceil(steps / n)
         done_iterations = owed = 0
         stopped = False
         while done_iterations < iterations and not stopped:
             done_iterations += 1
             if storage.size() * storage.n_envs < self.learning_starts:
-                buffer_actions = np.stack([2.0 * (member.action_space.sample() - low) / (high - low) - 1.0 for _ in range(n)])
+                buffer_actions = self._random_actions([member] * n)
             else:
                 with th.no_grad():
                     observations = member.policy.obs_to_tensor(self._last_obs)[0]
