@@ -325,10 +325,6 @@ class BatchedMORLDPopulation(MORLDPopulation):
                     owed %= train_freq
         if callback is not None:
             callback.on_training_end()
-        if done_iterations < iterations:
-            return done_iterations * n
-        ready = storage.size() * storage.n_envs >= max(1, self.learning_starts)
-        for other_index, other in enumerate(self.members):
-            if other_index != index and self.update_passes > 0 and ready:
-                other.train(gradient_steps=self.update_passes, batch_size=other.batch_size)
+        if done_iterations == iterations:  # a stopped turn is finished by the next call, then the others update
+            self._update_waiting_members(index)
         return done_iterations * n

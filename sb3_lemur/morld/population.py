@@ -265,11 +265,20 @@ class MORLDPopulation(PopulationBase):
         member.learn(steps, callback=callback, reset_num_timesteps=False, progress_bar=False)
         if member.num_timesteps - before < steps:
             return member.num_timesteps - before  # stopped early: the others update when the turn is finished
+        self._update_waiting_members(index)
+        return member.num_timesteps - before
+
+    def _update_waiting_members(self, index: int) -> None:
+        """After member ``index``'s turn, every other member takes ``update_passes`` gradient steps on its storage,
+        once that storage holds ``learning_starts`` transitions.
+
+        :param index: the member whose turn just ended
+        """
         for other_index, other in enumerate(self.members):
-            ready = self.storage_of(other_index).size() >= max(1, self.learning_starts)
+            storage = self.storage_of(other_index)
+            ready = storage.size() * storage.n_envs >= max(1, self.learning_starts)
             if other_index != index and self.update_passes > 0 and ready:
                 other.train(gradient_steps=self.update_passes, batch_size=other.batch_size)
-        return member.num_timesteps - before
 
     def refresh_archive(self) -> int:
         """Rescore the Pareto archive under the current vector reward (call it after every reward-model update), so
