@@ -73,9 +73,14 @@ ORACLE_ARGS = [
     "population.exchange_every:5000", "eval_episodes:1", "checkpoint_freq:10000",
 ]  # fmt: skip
 EPISODE_SEED = 1000  # fixed-set rollouts; held-out member rollouts use EPISODE_SEED + 500
-# Sessions as fractions of the MORL stage: the evidence runs' (0, 15k, 30k, 45k of 60k) and one that asks earlier
-# (0, 5k, 10k, 20k, 40k of 60k).
-SCHEDULES = {"evidence": [0.0, 0.25, 0.5, 0.75], "early": [0.0, 1 / 12, 1 / 6, 1 / 3, 2 / 3], "once": [0.0]}
+# Sessions as fractions of the MORL stage: the first evidence runs' (0, 15k, 30k, 45k of 60k), one that asks earlier
+# (0, 5k, 10k, 20k, 40k of 60k) and the later sessions of the shipped evidence (0, 10k, 25k, 40k, 50k of 60k).
+SCHEDULES = {
+    "evidence": [0.0, 0.25, 0.5, 0.75],
+    "early": [0.0, 1 / 12, 1 / 6, 1 / 3, 2 / 3],
+    "later": [0.0, 1 / 6, 5 / 12, 2 / 3, 5 / 6],
+    "once": [0.0],
+}
 
 
 # ---------------------------------------------------------------------------------------------------- the pool
@@ -381,6 +386,9 @@ ROWS = {
     "run_uniform_ensemble": Row("run", model=(("kind", "ensemble"),)),
     "run_mixture_early_ensemble": Row("run", "early", "mixture", model=(("kind", "ensemble"),)),
     "run_disagreement_ensemble": Row("run", sampler="disagreement", model=(("kind", "ensemble"),)),
+    # the shipped MO-HalfCheetah queries (disagreement over the mixture) at the evidence runs' later sessions
+    "run_shipped": Row("run", "later", "mixture", "disagreement"),
+    "run_shipped_ensemble": Row("run", "later", "mixture", "disagreement", model=(("kind", "ensemble"),)),
 }
 # What one call runs by default (about 40 s per row and budget pair on a free core at 10 epochs); the other rows
 # through --rows. Rows whose pre-training length is not cached are skipped.

@@ -5,6 +5,7 @@
 #
 # Paper budget: every run uses zoo_configs/lemur.yml's mo-halfcheetah-v5 block (7.5e5 MORL steps, 1e5
 # pre-training steps, 3900 queries per teacher: 13 sessions of 300, K = 60000) and changes only the keys in its params; 5 seeds (0-4).
+# Without a shared buffer each member keeps its own, which only the sequential engine does, so that run names it.
 #
 #   python -m sb3_lemur.experiment experiments/ablation_components.yml --max-procs 5
 #   python -m sb3_lemur.report logs/ablation_components
@@ -28,6 +29,6 @@ seeds: [0, 1, 2, 3, 4]
 threads_per_run: 1
 runs:
   - {name: lemur, algo: lemur, env: mo-halfcheetah-v5, params: []}
-  - {name: no_shared_buffer, algo: lemur, env: mo-halfcheetah-v5, params: ["population.shared_buffer:false"]}
+  - {name: no_shared_buffer, algo: lemur, env: mo-halfcheetah-v5, params: ["population.shared_buffer:false", "population.engine:sequential"]}
   - {name: no_relabel, algo: lemur, env: mo-halfcheetah-v5, params: ["population.relabel:false"]}
   - {name: no_pretraining, algo: lemur, env: mo-halfcheetah-v5, params: ["explorer_steps:0"]}

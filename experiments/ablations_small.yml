@@ -19,7 +19,7 @@ threads_per_run: 1
 runs:
   # components
   - {name: components.lemur, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "total_queries:900", "member.batch_size:256", "checkpoint_freq:5000"]}
-  - {name: components.no_shared_buffer, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "total_queries:900", "member.batch_size:256", "checkpoint_freq:5000", "population.shared_buffer:false"]}
+  - {name: components.no_shared_buffer, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "total_queries:900", "member.batch_size:256", "checkpoint_freq:5000", "population.shared_buffer:false", "population.engine:sequential"]}
   - {name: components.no_relabel, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "explorer_steps:5000", "population.exchange_every:2500", "feedback_interval:5000", "total_queries:900", "member.batch_size:256", "checkpoint_freq:5000", "population.relabel:false"]}
   - {name: components.no_pretraining, algo: lemur, env: mo-halfcheetah-v5, params: ["n_timesteps:20000", "population.exchange_every:2500", "feedback_interval:5000", "total_queries:900", "member.batch_size:256", "checkpoint_freq:5000", "explorer_steps:0"]}
   # label_noise

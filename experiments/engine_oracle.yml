@@ -20,4 +20,5 @@ runs:
     algo: oracle
     env: mo-halfcheetah-v5
     params: ["explorer_steps:2000", "explorer.learning_starts:500", "n_timesteps:30000",
-             "population.exchange_every:5000", "checkpoint_freq:10000", "population.engine:batched"]
+             "population.exchange_every:5000", "checkpoint_freq:10000", "population.engine:batched",
+             "population.warmup_turns:0"]

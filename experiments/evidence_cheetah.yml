@@ -1,9 +1,11 @@
 # Evidence on the paper's mo-halfcheetah-v5: LEMUR, the Oracle, Utilitarian and LEMUR with the ensemble reward model
 # (the paper's main ablation), the paper's teachers (zoo_configs/lemur.yml), 3 seeds each, at the largest budget that
-# fits this machine across sessions. Results: docs/results.md and docs/results_cheetah/.
+# fits this machine across sessions, with the paper's uniform queries and MORL/D's sequential turns. Superseded by
+# experiments/evidence_cheetah_queries.yml (the shipped query settings); its tables and run files were under
+# docs/results_cheetah/ and are in git history (git show f00f328:docs/results_cheetah/report.md).
 #
 #   python -m sb3_lemur.experiment experiments/evidence_cheetah.yml --max-procs 1     # resumes; skips finished runs
-#   python -m sb3_lemur.report logs/evidence_cheetah -o docs/results_cheetah/report.md
+#   python -m sb3_lemur.report logs/evidence_cheetah -o logs/evidence_cheetah/report.md
 #
 # Budget (the paper's in brackets): 8k pre-training env steps [1e5], 60k MORL env steps over all members [7.5e5: 8 %],
 # 6 members, turns of 5000 env steps [10 000], M = 300 queries per teacher and session [300], 4 sessions at MORL
@@ -20,7 +22,8 @@ runs:
     env: mo-halfcheetah-v5
     params: &budget ["explorer_steps:8000", "explorer.learning_starts:1000", "n_timesteps:60000",
                      "population.exchange_every:5000", "queries_per_session:300", "total_queries:1200",
-                     "feedback_interval:15000", "checkpoint_freq:5000"]
+                     "feedback_interval:15000", "checkpoint_freq:5000",
+                     "query_sampler:uniform", "query_source:uniform", "population.engine:sequential"]
   - {name: oracle, algo: oracle, env: mo-halfcheetah-v5, params: *budget}
   - {name: utilitarian, algo: utilitarian, env: mo-halfcheetah-v5, params: *budget}
   - name: lemur_ensemble
@@ -28,4 +31,5 @@ runs:
     env: mo-halfcheetah-v5
     params: ["explorer_steps:8000", "explorer.learning_starts:1000", "n_timesteps:60000",
              "population.exchange_every:5000", "queries_per_session:300", "total_queries:1200",
-             "feedback_interval:15000", "checkpoint_freq:5000", "reward_model.kind:ensemble"]
+             "feedback_interval:15000", "checkpoint_freq:5000", "reward_model.kind:ensemble",
+             "query_sampler:uniform", "query_source:uniform", "population.engine:sequential"]

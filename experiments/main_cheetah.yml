@@ -6,7 +6,7 @@
 # tables as a check that every method runs end to end on MuJoCo under one protocol, not as the paper's result.
 #
 #   python -m sb3_lemur.experiment experiments/main_cheetah.yml --max-procs 2
-#   python -m sb3_lemur.report logs/main_cheetah -o docs/results_cheetah/report.md
+#   python -m sb3_lemur.report logs/main_cheetah -o logs/main_cheetah/report.md
 log_dir: logs/main_cheetah
 seeds: [0, 1, 2]
 threads_per_run: 1

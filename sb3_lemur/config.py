@@ -98,9 +98,10 @@ class PopulationConfig:
         most crowded dropped first (docs/policy-set.md)
     :param archive_episodes: fresh episodes per archived policy in the re-play at the end of a run (null:
         ``eval_episodes``)
-    :param warmup_turns: ``engine: batched`` only: the first turns are solo turns as the sequential engine's (one
-        member acts in every env copy and takes a gradient step per env step, then transfer and PSA); ``pop_size`` is
-        MORL/D's first iteration. 0: all members act at once from the start
+    :param warmup_turns: the batched engine's first turns are solo turns as the sequential engine's (one member acts
+        in every env copy and takes a gradient step per env step, then transfer and PSA); ``pop_size`` is MORL/D's
+        first iteration. 0: all members act at once from the start. The sequential engine's turns are all solo turns,
+        so it changes nothing there
     """
 
     pop_size: int = 6
@@ -507,8 +508,6 @@ def _validate(config: LemurConfig, where: str) -> None:
         raise ConfigError(f"{where}: population.scalarization must be 'ws' or 'tchebycheff'")
     if config.population.engine not in ("sequential", "batched"):
         raise ConfigError(f"{where}: population.engine {config.population.engine!r} is unknown: use 'sequential' or 'batched'")
-    if config.population.warmup_turns and config.population.engine != "batched":
-        raise ConfigError(f"{where}: population.warmup_turns applies to population.engine: batched only (set it to 0)")
     if config.population.engine == "batched" and not config.population.shared_buffer:
         raise ConfigError(f"{where}: population.shared_buffer: false needs population.engine: sequential")
 

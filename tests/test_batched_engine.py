@@ -232,8 +232,10 @@ def test_batched_engine_config_errors() -> None:
         load_zoo_config("lemur", ENV_ID, overrides=["population.engine:fused"])
     with pytest.raises(ConfigError, match="shared_buffer: false needs population.engine: sequential"):
         load_zoo_config("lemur", ENV_ID, overrides=["population.engine:batched", "population.shared_buffer:false"])
-    with pytest.raises(ConfigError, match="population.warmup_turns applies to population.engine: batched only"):
-        load_zoo_config("lemur", ENV_ID, overrides=["population.warmup_turns:2"])
+    # Every sequential turn is a solo turn, so warm-up turns change nothing there: the key is accepted, and a zoo block
+    # that selects the batched engine with a warm-up can be switched back with population.engine alone.
+    cheetah = load_zoo_config("lemur", "mo-halfcheetah-v5", overrides=["population.engine:sequential"])
+    assert (cheetah.population.engine, cheetah.population.warmup_turns) == ("sequential", 6)
     with pytest.raises(ConfigError, match="population.warmup_turns must be >= 0, got -1"):
         load_zoo_config("lemur", ENV_ID, overrides=["population.engine:batched", "population.warmup_turns:-1"])
 

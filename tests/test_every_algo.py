@@ -54,3 +54,15 @@ def test_every_algo_trains_and_writes_results(tmp_path: Path, algo: str, env_id:
         assert sum(results["queries_per_teacher"].values()) > 0
     else:
         assert results["reward_alignment"] is None
+
+
+# MO-HalfCheetah's zoo block asks by disagreement over the mixture source, and every algo that starts from LEMUR's block
+# inherits it: the learners whose models differ from LEMUR's (PbMORL's vector model, FPbRL's welfare learner) must score
+# disagreement too.
+@pytest.mark.parametrize("algo", ["pbmorl_naive", "fpbrl"])
+def test_learners_ask_by_disagreement_over_the_mixture(tmp_path: Path, algo: str, one_torch_thread) -> None:
+    params = [*TINY, "query_sampler:disagreement", "query_source:mixture", "query_recent_steps:200"]
+    train_main(["--algo", algo, "--env", "mo-two-goal-point-v0", "-f", str(tmp_path), "--verbose", "0", "--no-plots",
+                "-params", *params])  # fmt: skip
+    (results_file,) = tmp_path.glob(f"{algo}/mo-two-goal-point-v0_1/results.json")
+    assert json.loads(results_file.read_text())["queries_per_teacher"] == {"A": 40, "B": 40}

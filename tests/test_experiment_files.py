@@ -12,6 +12,7 @@ from sb3_lemur.config import configured_envs, load_zoo_config
 from sb3_lemur.preferences.schedule import feedback_schedule, labels_spent
 
 EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
+ZOO = EXPERIMENTS.parent / "zoo_configs"
 FILES = sorted(EXPERIMENTS.glob("*.yml"))
 ABLATIONS = sorted(EXPERIMENTS.glob("ablation_*.yml"))
 SMALL = EXPERIMENTS / "ablations_small.yml"
@@ -166,6 +167,22 @@ def test_the_schedule_matches_lemurs_loop_without_pretraining():
     assert sessions[0].step == config.population.exchange_every and len(sessions) == 13
 
 
+def test_cheetah_asks_by_disagreement_over_the_mixture_and_the_paper_file_uniformly():
+    # The shipped default departs from the paper's uniform queries (docs/deviations.md); the paper file restores them.
+    shipped = load_zoo_config("lemur", CHEETAH)
+    assert (shipped.query_sampler, shipped.query_source, shipped.query_recent_share) == ("disagreement", "mixture", 0.5)
+    paper = load_zoo_config("lemur", CHEETAH, ZOO / "paper" / "lemur.yml")
+    assert (paper.query_sampler, paper.query_source) == ("uniform", "uniform")
+    for env in configured_envs("lemur"):  # no other env has been measured with them
+        if env != CHEETAH:
+            config = load_zoo_config("lemur", env)
+            assert (config.query_sampler, config.query_source) == ("uniform", "uniform"), env
+    # The evidence file runs the shipped queries: it sets only the budget and the schedule.
+    c = configs(EXPERIMENTS / "evidence_cheetah_queries.yml")
+    assert c["lemur"][1].query_sampler == "disagreement" and c["lemur"][1].feedback_steps == [0, 10000, 25000, 40000, 50000]
+    assert c["lemur_ensemble"][1].reward_model.kind == "ensemble" and labels_spent(c["lemur"][1]) == 1200
+
+
 # ---------------------------------------------------------------------- each ablation varies one thing
 
 
@@ -181,7 +198,7 @@ def flatten(value, prefix=""):
 # What each family's runs may change against the default config of their algo and env (one thing: a teacher panel
 # comes with its reference point; a budget with its per-session share).
 VARIED = {
-    "components": [set(), {"population.shared_buffer"}, {"population.relabel"}, {"explorer_steps"}],
+    "components": [set(), {"population.shared_buffer", "population.engine"}, {"population.relabel"}, {"explorer_steps"}],
     "label_noise": [{"teachers"}],
     "query_budget": [{"total_queries", "queries_per_session"}, set()],
     "query_length": [{"segment_length"}, set()],

@@ -50,6 +50,16 @@ default: &default
 
 mo-halfcheetah-v5:
   <<: *default
+  # Not the paper's uniform queries: half of each session's segments from the 10k most recent transitions, and the
+  # pairs the model disagrees on most from a pool of 10 x M. With uniform queries teacher B's model never learns what
+  # running is worth (docs/query-coverage.md, docs/deviations.md). The paper's reading: -conf zoo_configs/paper/lemur.yml.
+  query_sampler: disagreement
+  query_source: mixture
+  query_recent_steps: 10000
+  query_recent_share: 0.5
+  # Not the paper's sequential turns after the first iteration: all members act at once and learn in one fused update,
+  # as much per env step in about half the wall time (docs/benchmarks.md, docs/deviations.md).
+  population: {pop_size: 6, exchange_every: 10000, update_passes: 10, neighborhood_size: 2, weight_adaptation: psa, delta: 0.1, transfer: true, shared_buffer: true, relabel: true, scalarization: ws, engine: batched, warmup_turns: 6}
   teachers:
     - {name: A, weights: [0.6, 0.4]}
     - {name: B, weights: [0.4, 0.6]}

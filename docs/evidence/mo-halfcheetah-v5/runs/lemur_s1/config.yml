@@ -9,11 +9,11 @@ total_queries: 1200
 feedback_interval: 60000
 feedback_steps:
 - 0
-- 5000
 - 10000
-- 20000
+- 25000
 - 40000
-query_sampler: uniform
+- 50000
+query_sampler: disagreement
 query_source: mixture
 query_recent_steps: 10000
 query_recent_share: 0.5
