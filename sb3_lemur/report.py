@@ -50,17 +50,22 @@ RESULTS_FILE = "results.json"
 EVALUATION_FILE = "evaluation.json"  # python -m sb3_lemur.evaluate RUN_DIR --archive
 ALIGNMENT_KEYS = ("spearman", "pearson", "voc_traj", "kendall_tau", "tac")
 _SEED_FOLDER = re.compile(r"^seed_\d+$")
+_SEED_SUFFIX = re.compile(r"^(?P<name>.+)_s\d+$")  # the evidence layout: <method>_s<seed>/results.json
 
 
 # ---------------------------------------------------------------------- collecting the runs
 def _method(run: plot.Run) -> str:
-    """The experiment entry's name for ``<name>/seed_<s>/<algo>/<env>_<n>``, else the algo."""
+    """The experiment entry's name for ``<name>/seed_<s>/<algo>/<env>_<n>``, the method's for ``<method>_s<seed>``,
+    else the algo."""
     tree = run.path.parent.parent
     algo = str((run.results or {}).get("algo") or run.algo)
     if _SEED_FOLDER.match(tree.name):
         name = tree.parent.name
-        return name if name == algo else f"{name} ({algo})"
-    return algo
+    elif match := _SEED_SUFFIX.match(run.path.name):
+        name = match["name"]
+    else:
+        return algo
+    return name if name == algo else f"{name} ({algo})"
 
 
 def find_runs(log_dir: str | Path) -> list[plot.Run]:

@@ -280,6 +280,18 @@ def test_report_names_methods_after_experiment_entries(tmp_path):
     assert (tmp_path / "out" / "r.md").is_file() and "![" not in markdown
 
 
+def test_report_names_methods_of_the_evidence_layout(tmp_path):
+    # docs/evidence/<env>/runs/<method>_s<seed>/: two methods of one algo stay apart.
+    runs_dir = tmp_path / "runs"
+    write_run(runs_dir / "lemur_s0", "lemur", 0, 1.0, 1.0, alignment(0.1), {}, 1.0)
+    write_run(runs_dir / "lemur_ensemble_s0", "lemur", 0, 3.0, 1.0, alignment(0.1), {}, 1.0)
+    write_run(runs_dir / "lemur_ensemble_s1", "lemur", 1, 5.0, 1.0, alignment(0.1), {}, 1.0)
+    write_run(runs_dir / "oracle_s0", "oracle", 0, 5.0, 1.0, None, {}, 1.0)
+    assert sorted({run.algo for run in report.find_runs(runs_dir)}) == ["lemur", "lemur_ensemble (lemur)", "oracle"]
+    markdown = report.main([str(runs_dir), "--no-plots"])
+    assert row(markdown, "Front quality", "lemur_ensemble (lemur)")[:2] == ["2", "4.000 ± 1.414"]
+
+
 def test_report_without_results_is_a_one_line_error(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         report.main([str(tmp_path)])
