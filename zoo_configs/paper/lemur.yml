@@ -1,6 +1,6 @@
 # The paper's member hyperparameters (Appendix E, "Multi-Objective Policy Optimization"), query sampling (Section 4)
-# and MORL/D's sequential turns where zoo_configs/lemur.yml departs from them; everything else comes from zoo_configs/lemur.yml. Use it
-# with any algo that starts from LEMUR's block (lemur, oracle, ...):
+# and MORL/D's sequential turns where zoo_configs/lemur.yml departs from them; everything else comes from
+# zoo_configs/lemur.yml (merged deeply). Use it with any algo that starts from LEMUR's block (lemur, oracle, ...):
 #
 #   python -m sb3_lemur.train --algo lemur --env mo-halfcheetah-v5 -conf zoo_configs/paper/lemur.yml
 #
@@ -10,6 +10,6 @@ base_config: ../lemur
 mo-halfcheetah-v5:
   query_sampler: uniform            # "We sample trajectory pairs uniformly at random from the buffer" (Section 4)
   query_source: uniform
-  population: {pop_size: 6, exchange_every: 10000, update_passes: 10, neighborhood_size: 2, weight_adaptation: psa, delta: 0.1, transfer: true, shared_buffer: true, relabel: true, scalarization: ws, engine: sequential, warmup_turns: 0}
+  population: {engine: sequential}
   member: {learning_rate: !!float 3e-4, critic_learning_rate: !!float 3e-4, ent_coef_learning_rate: null, network_init: sb3,
            batch_size: 1024, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}
