@@ -183,6 +183,15 @@ def test_cheetah_asks_by_disagreement_over_the_mixture_and_the_paper_file_unifor
     assert c["lemur_ensemble"][1].reward_model.kind == "ensemble" and labels_spent(c["lemur"][1]) == 1200
 
 
+def test_the_shipped_cheetah_evidence_differs_from_the_query_evidence_only_in_its_engine():
+    queries = configs(EXPERIMENTS / "evidence_cheetah_queries.yml")["lemur"][1]
+    shipped = configs(EXPERIMENTS / "evidence_cheetah_shipped.yml")["lemur"][1]
+    a, b = flatten(queries.to_dict()), flatten(shipped.to_dict())
+    assert {key for key in a.keys() | b.keys() if a.get(key) != b.get(key)} == {"population.engine"}
+    assert (shipped.population.engine, shipped.population.warmup_turns) == ("batched", 6)
+    assert shipped.population.engine == load_zoo_config("lemur", CHEETAH).population.engine
+
+
 # ---------------------------------------------------------------------- each ablation varies one thing
 
 
