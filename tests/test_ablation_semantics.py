@@ -71,7 +71,8 @@ def test_an_unshared_population_queries_relabels_and_saves_what_its_members_coll
 
 
 def test_lemur_without_shared_buffer_or_relabelling(tmp_path) -> None:
-    config = load_zoo_config("lemur", ENV_ID, overrides=[*TINY, "population.shared_buffer:false", "population.relabel:false"])
+    overrides = [*TINY, "population.shared_buffer:false", "population.relabel:false", "population.engine:sequential"]
+    config = load_zoo_config("lemur", ENV_ID, overrides=overrides)
     lemur = LEMUR(ENV_ID, config, tmp_path / "run", seed=0, verbose=0)
     # relabel: false leaves pre-training alone: its k-NN reward is still recomputed at sample time.
     assert lemur.buffer.relabel is True

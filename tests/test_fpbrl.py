@@ -334,7 +334,7 @@ def test_wrapper_writes_transitions_with_episode_boundaries(counting_reward) -> 
 # ---------------------------------------------------------------------------------------------------- end to end
 @pytest.mark.parametrize("env_id", [ENV_ID, DISCRETE_ENV_ID])
 def test_fpbrl_end_to_end_results_and_resume(tmp_path: Path, env_id: str, one_torch_thread: None) -> None:
-    config = load_zoo_config("lemur", ENV_ID, overrides=SMALL_RUN)
+    config = load_zoo_config("lemur", env_id, overrides=SMALL_RUN)
     run_dir = tmp_path / "run"
     fpbrl = FPbRL(env_id, config, run_dir, seed=0, verbose=0)
     fpbrl.learn()

@@ -58,7 +58,8 @@ def test_end_to_end_learns_a_front_better_than_random(tmp_path: Path, algo: str)
     results = train_main(["--algo", algo, "--env", ENV_ID, "-f", str(tmp_path), "--verbose", verbose, "-params", *FAST])
     run_dir = tmp_path / algo / f"{ENV_ID}_1"
     saved = json.loads((run_dir / "results.json").read_text())
-    assert saved["env_steps"] == 4000 and saved["algo"] == algo
+    # The batched engine (the shipped default) steps all 3 members at once: a turn ends on a whole iteration.
+    assert 4000 <= saved["env_steps"] < 4000 + 3 and saved["algo"] == algo
     assert saved["eval_episodes"] == 1 and saved["gamma"] == 0.99  # the evaluation protocol is in the results
     assert saved["returns_discounted"] == {"front": False, "hypervolume": False, "front_discounted": True,
                                            "hypervolume_discounted": True}  # fmt: skip
@@ -113,7 +114,7 @@ def test_kill_and_resume_loses_no_label_and_respects_the_budget(tmp_path: Path) 
     assert labels_at_kill >= 120
     killed_at = json.loads(state_file.read_text())["num_timesteps"]
     results = train_main(["--resume", str(run_dir), "--verbose", "0", "--no-plots"])
-    assert results["env_steps"] == 5000  # the budget of the original run, not 5000 more
+    assert 5000 <= results["env_steps"] < 5000 + 3  # the budget of the original run, not 5000 more
     assert killed_at < 5000
     final_labels = results["queries_per_teacher"]["A"]
     assert labels_at_kill <= final_labels <= 240  # nothing lost, budget respected
@@ -124,7 +125,7 @@ def test_kill_and_resume_loses_no_label_and_respects_the_budget(tmp_path: Path) 
 
     with open(run_dir / "progress.csv", newline="") as handle:
         steps = [int(float(row["population/env_steps"])) for row in csv.DictReader(handle)]
-    assert steps[0] == 500 and steps[-1] == 5000
+    assert 500 <= steps[0] < 503 and steps[-1] == results["env_steps"]
     np.testing.assert_array_equal(np.diff(reopened.query_ids) > 0, True)
 
 
@@ -282,7 +283,7 @@ def test_evaluate_archive_scores_every_archived_policy_and_restores_the_member(t
     run_dir = tmp_path / "lemur" / f"{ENV_ID}_1"
     results = evaluate_main([str(run_dir), "--episodes", "1", "--archive"])
     archive = json.loads((run_dir / "evaluation.json").read_text())["archive"]
-    assert archive == results["archive"] and "archive:" in capsys.readouterr().out
+    assert json.dumps(archive) == json.dumps(results["archive"]) and "archive:" in capsys.readouterr().out  # NaN sparsity
 
     lemur = load_run(run_dir, verbose=0)
     population = lemur.population
@@ -308,7 +309,9 @@ def test_reward_learning_demo_runs(tmp_path: Path) -> None:
 
 
 def test_without_pretraining_the_first_session_waits_for_segments(tmp_path: Path) -> None:
-    overrides = ["n_timesteps:1000", "explorer_steps:0", "population.exchange_every:500", "checkpoint_freq:0"]
+    # The sequential engine, whose turns end on the step.
+    overrides = ["n_timesteps:1000", "explorer_steps:0", "population.exchange_every:500", "checkpoint_freq:0",
+                 "population.engine:sequential"]  # fmt: skip
     lemur = LEMUR(ENV_ID, load_zoo_config("lemur", ENV_ID, overrides=overrides), tmp_path / "run", seed=0, verbose=0)
     lemur.learn()
     assert lemur.explorer_timesteps == 0

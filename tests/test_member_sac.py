@@ -141,7 +141,8 @@ def test_the_member_section_reaches_the_members(tmp_path) -> None:
     from sb3_lemur.lemur import LEMUR
 
     options = ["member.critic_learning_rate:0.001", "member.ent_coef_learning_rate:0.001", "member.network_init:mo_sac",
-               "member.vector_critic:true", "member.actor_update_freq:2", "buffer_size:2000"]  # fmt: skip
+               "member.vector_critic:true", "member.actor_update_freq:2", "buffer_size:2000",
+               "population.engine:sequential"]  # fmt: skip  # the batched engine refuses these options
     config = load_zoo_config("lemur", ENV_ID, overrides=options)
     member = LEMUR(ENV_ID, config, tmp_path / "run", seed=0, verbose=0).make_population().members[0]
     assert isinstance(member, MemberSAC) and isinstance(member.critic, VectorContinuousCritic)

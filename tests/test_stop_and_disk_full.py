@@ -23,7 +23,9 @@ from sb3_lemur.train import main as train_main
 ENV_ID = "mo-two-goal-point-v0"
 ROOT = Path(__file__).resolve().parents[1]
 # As tests/test_kill_and_resume.py: no pre-training, sessions at steps 200 and 600, checkpoints at 400 and 800.
-PARAMS = ["n_timesteps:800", "explorer_steps:0", "buffer_size:3000", "segment_length:10", "queries_per_session:10",
+# The sequential engine (the shipped env's default is batched; its own case is below): one callback step is one env step.
+PARAMS = ["population.engine:sequential", "n_timesteps:800", "explorer_steps:0", "buffer_size:3000",
+          "segment_length:10", "queries_per_session:10",
           "total_queries:20", "feedback_interval:400", "checkpoint_freq:400", "population.pop_size:2",
           "population.exchange_every:200", "member.batch_size:32", "member.net_arch:[16]",
           "reward_model.hidden_sizes:[16]", "reward_model.epochs_first:3", "reward_model.epochs_update:2",
@@ -133,7 +135,7 @@ def assert_finishes_as_uninterrupted(run_dir: Path, sessions: list[int]) -> None
         pytest.param("save:1", "SIGTERM", PARAMS, 400, SESSION_STEPS, marks=pytest.mark.slow),
         ("step:120", "SIGTERM", EXPLORER_PARAMS, 0, EXPLORER_SESSION_STEPS),
         # the batched engine steps every member's env at once: one callback step is pop_size env steps
-        pytest.param("step:225", "SIGINT", [*PARAMS, "population.engine:batched"], 450, SESSION_STEPS, marks=pytest.mark.slow),
+        ("step:225", "SIGINT", [*PARAMS, "population.engine:batched", "population.warmup_turns:0"], 450, SESSION_STEPS),
     ],
     ids=["member-env-step", "feedback-session", "checkpoint-write", "explorer-env-step", "batched-population"],
 )

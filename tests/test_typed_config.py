@@ -357,7 +357,8 @@ def test_a_plugin_section_is_parsed_validated_and_saved() -> None:
 
 def test_a_config_yml_saved_before_typed_configs_still_loads_and_resumes(tmp_path: Path) -> None:
     saved = yaml.safe_load(OLD_CONFIG_YML)
-    expected = load_zoo_config("lemur", ENV_ID)
+    # It has no population.engine: its run was sequential (then the only engine) and resumes as one.
+    expected = load_zoo_config("lemur", ENV_ID, overrides=["population.engine:sequential", "population.warmup_turns:0"])
     assert parse_config(saved, where="config.yml") == expected
     # train --resume of a run killed before its first checkpoint parses config.yml and rebuilds the run.
     run_dir = tmp_path / "logs" / "lemur" / f"{ENV_ID}_1"

@@ -122,7 +122,9 @@ mo-two-goal-point-v0: &two_goal_point
   eval_episodes: 1                  # a start within +-0.05 of a fixed point: one deterministic episode per member (kept fast)
   explorer: {learning_rate: !!float 1e-3, batch_size: 64, learning_starts: 200, net_arch: [64, 64]}
   reward_model: {kind: weight_conditioned, hidden_sizes: [64, 64], learning_rate: !!float 1e-3, batch_size: 64, kappa: 30.0, epochs_first: 50, epochs_update: 20}
-  population: {pop_size: 3, exchange_every: 1000, update_passes: 10, neighborhood_size: 2, weight_adaptation: psa, delta: 0.1, transfer: true, shared_buffer: true, relabel: true, scalarization: ws}
+  # Not the paper's sequential turns after the first iteration (3 solo turns): all members act at once and learn in
+  # one fused update, as much per env step in about 0.65 of the wall time (experiments/engine_shipped.yml, 5 seeds).
+  population: &two_goal_population {pop_size: 3, exchange_every: 1000, update_passes: 10, neighborhood_size: 2, weight_adaptation: psa, delta: 0.1, transfer: true, shared_buffer: true, relabel: true, scalarization: ws, engine: batched, warmup_turns: 3}
   member: {learning_rate: !!float 1e-3, batch_size: 128, gamma: 0.99, net_arch: [64, 64]}
   teachers:
     - {name: A, weights: [0.8, 0.2]}
@@ -132,3 +134,4 @@ mo-two-goal-point-v0: &two_goal_point
 # Its discrete-action twin (9 velocities): SAC-discrete members, for the discrete paths (Envelope, SAC-discrete) in tests.
 mo-two-goal-point-discrete-v0:
   <<: *two_goal_point
+  population: {<<: *two_goal_population, engine: sequential}   # the fused update is for Box actions

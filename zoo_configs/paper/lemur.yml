@@ -13,3 +13,7 @@ mo-halfcheetah-v5:
   population: {engine: sequential}
   member: {learning_rate: !!float 3e-4, critic_learning_rate: !!float 3e-4, ent_coef_learning_rate: null, network_init: sb3,
            batch_size: 1024, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}
+
+# Not a paper task: the shipped env's batched engine, back to MORL/D's sequential turns.
+mo-two-goal-point-v0:
+  population: {engine: sequential}
