@@ -51,6 +51,17 @@ def test_recent_segments_start_in_the_window_and_a_mixture_takes_its_share() -> 
     assert 0.15 < (uniform.observations[:, 0, 0] >= 8).mean() < 0.25
 
 
+def test_the_window_counts_transitions_over_all_env_columns() -> None:
+    # The batched engine's buffer: one column per member's env, each row one transition of every column.
+    one = store_of(10)
+    store = SimpleNamespace(**{**vars(one), "n_envs": 4})
+    for key in ("observations", "next_observations", "actions", "native_rewards", "episode_ids", "dones", "timeouts"):
+        setattr(store, key, np.repeat(getattr(one, key), 4, axis=1))
+    batch = sample_segments(store, 400, 10, np.random.default_rng(0), recent_window=800, recent_share=1.0)
+    # 800 transitions over 4 columns: the last 200 rows of each, its last 2 episodes, and every column is used.
+    assert (batch.observations[:, 0, 0] >= 8).all() and len(np.unique(batch.env_indices)) == 4
+
+
 def test_the_uniform_draw_is_unchanged_by_the_recent_options() -> None:
     store = store_of(5)
     a = sample_segments(store, 50, 10, np.random.default_rng(3))

@@ -241,7 +241,9 @@ def sample_segments(
     p <= q, fewer padded segments otherwise.
 
     With ``recent_window`` N, each segment starts within the N most recently stored transitions with probability
-    ``recent_share`` (the data of the current policies: policy-aligned queries) and anywhere in the buffer otherwise;
+    ``recent_share`` (the data of the current policies: policy-aligned queries) and anywhere in the buffer otherwise.
+    N counts transitions over all env columns: with n_envs columns (the batched engine's buffer) the window is the last
+    ``ceil(N / n_envs)`` rows of every column;
     the two kinds are shuffled together, so a pair may mix them. When no valid segment starts in the window (a window
     shorter than H at the end of an episode), the whole buffer is used.
 
@@ -251,7 +253,7 @@ def sample_segments(
     :param rng: the run's numpy generator
     :param pad_terminations: allow segments that end in termination, padded with the absorbing state
     :param max_padded_share: at most this expected share of the segments is padded (None: no cap)
-    :param recent_window: N, the most recent transitions (per env column) that recent segments start in (None: none)
+    :param recent_window: N, the most recent transitions (over all env columns) that recent segments start in (None: none)
     :param recent_share: the expected share of segments drawn from the window (with ``recent_window``)
     :raises ValueError: when no valid segment exists (no stored episode holds H transitions or terminated)
     """
@@ -267,7 +269,8 @@ def sample_segments(
     if not 0.0 <= recent_share <= 1.0:
         raise ValueError(f"recent_share is a share in [0, 1], got {recent_share}")
     draw = (segment_length, rng, pad_terminations, max_padded_share)
-    recent = None if recent_window is None else starts >= len(chronological_positions(store)) - recent_window
+    window_rows = None if recent_window is None else -(-recent_window // store.n_envs)  # rows hold n_envs transitions
+    recent = None if window_rows is None else starts >= len(chronological_positions(store)) - window_rows
     if recent is None or recent_share == 0.0 or not recent.any():
         choice = _choose_rows(store, starts, env_indices, n_segments, *draw)
     else:
