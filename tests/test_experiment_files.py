@@ -187,9 +187,9 @@ def test_the_shipped_cheetah_evidence_differs_from_the_query_evidence_only_in_it
     queries = configs(EXPERIMENTS / "evidence_cheetah_queries.yml")["lemur"][1]
     shipped = configs(EXPERIMENTS / "evidence_cheetah_shipped.yml")["lemur"][1]
     a, b = flatten(queries.to_dict()), flatten(shipped.to_dict())
-    assert {key for key in a.keys() | b.keys() if a.get(key) != b.get(key)} == {"population.engine"}
+    assert {key for key in a.keys() | b.keys() if a.get(key) != b.get(key)} == {"population.engine", "population.warmup_turns"}
     assert (shipped.population.engine, shipped.population.warmup_turns) == ("batched", 6)
-    assert shipped.population.engine == load_zoo_config("lemur", CHEETAH).population.engine
+    assert load_zoo_config("lemur", CHEETAH).population.engine == "sequential"  # batched is behind with LEMUR
 
 
 # ---------------------------------------------------------------------- each ablation varies one thing
@@ -207,7 +207,7 @@ def flatten(value, prefix=""):
 # What each family's runs may change against the default config of their algo and env (one thing: a teacher panel
 # comes with its reference point; a budget with its per-session share).
 VARIED = {
-    "components": [set(), {"population.shared_buffer", "population.engine"}, {"population.relabel"}, {"explorer_steps"}],
+    "components": [set(), {"population.shared_buffer"}, {"population.relabel"}, {"explorer_steps"}],
     "label_noise": [{"teachers"}],
     "query_budget": [{"total_queries", "queries_per_session"}, set()],
     "query_length": [{"segment_length"}, set()],

@@ -57,9 +57,8 @@ mo-halfcheetah-v5:
   query_source: mixture
   query_recent_steps: 10000
   query_recent_share: 0.5
-  # Not the paper's sequential turns after the first iteration: all members act at once and learn in one fused update,
-  # as much per env step in about half the wall time (docs/benchmarks.md, docs/deviations.md).
-  population: {pop_size: 6, exchange_every: 10000, update_passes: 10, neighborhood_size: 2, weight_adaptation: psa, delta: 0.1, transfer: true, shared_buffer: true, relabel: true, scalarization: ws, engine: batched, warmup_turns: 6}
+  # The paper's sequential turns: the batched engine (engine: batched, warmup_turns: 6) is ahead with the Oracle but
+  # behind with LEMUR on 3 seeds (0.64x its policy-set hypervolume; docs/results.md).
   teachers:
     - {name: A, weights: [0.6, 0.4]}
     - {name: B, weights: [0.4, 0.6]}
