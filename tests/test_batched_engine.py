@@ -234,8 +234,8 @@ def test_batched_engine_config_errors() -> None:
         load_zoo_config("lemur", ENV_ID, overrides=["population.engine:batched", "population.shared_buffer:false"])
     # Every sequential turn is a solo turn, so warm-up turns change nothing there: the key is accepted, and a zoo block
     # that selects the batched engine with a warm-up can be switched back with population.engine alone.
-    cheetah = load_zoo_config("lemur", "mo-halfcheetah-v5", overrides=["population.engine:sequential"])
-    assert (cheetah.population.engine, cheetah.population.warmup_turns) == ("sequential", 6)
+    shipped = load_zoo_config("lemur", "mo-two-goal-point-v0", overrides=["population.engine:sequential"])
+    assert (shipped.population.engine, shipped.population.warmup_turns) == ("sequential", 3)
     with pytest.raises(ConfigError, match="population.warmup_turns must be >= 0, got -1"):
         load_zoo_config("lemur", ENV_ID, overrides=["population.engine:batched", "population.warmup_turns:-1"])
 
