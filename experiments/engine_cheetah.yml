@@ -2,7 +2,7 @@
 # of experiments/evidence_cheetah_queries.yml (8k pre-training + 60k MORL env steps, 6 members, turns of 5000 env
 # steps; its query keys change nothing for the Oracle, which asks none). The sequential side is that file's Oracle
 # runs (docs/evidence/mo-halfcheetah-v5/runs/oracle_s<seed>/); only population.engine and population.warmup_turns
-# differ here. Both keys are named in every run: the zoo's MO-HalfCheetah block now selects batched_warmup's.
+# differ here. Both keys are named in every run.
 #
 #   python -m sb3_lemur.experiment experiments/engine_cheetah.yml --max-procs 1
 #

@@ -11,7 +11,7 @@
 # 10 x M (query_sampler: disagreement). The schedule scales the paper's evenly spaced sessions to this budget: 5
 # sessions of M = 240 at MORL steps 0, 10k, 25k, 40k and 50k, so that the last ones come after the members run.
 # Every method gets the same budget; the Oracle asks no queries, so the query keys change nothing for it. The runs
-# used MORL/D's sequential turns (the zoo block now selects the batched engine for this env), so each names it.
+# used MORL/D's sequential turns, the zoo block's engine for this env, and each names it.
 log_dir: logs/evidence_cheetah_queries
 seeds: [0, 1, 2]
 threads_per_run: 1
