@@ -10,7 +10,6 @@ base_config: ../lemur
 mo-halfcheetah-v5:
   query_sampler: uniform            # "We sample trajectory pairs uniformly at random from the buffer" (Section 4)
   query_source: uniform
-  population: {engine: sequential}
   member: {learning_rate: !!float 3e-4, critic_learning_rate: !!float 3e-4, ent_coef_learning_rate: null, network_init: sb3,
            batch_size: 1024, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}
 
