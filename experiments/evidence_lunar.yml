@@ -12,8 +12,8 @@
 # Reference points: results.json scores the teacher utilities at the rule's ref_point [-190, -100] and the native
 # returns at the MORL-Generalization benchmark's native_ref_point [-101, -1001, -101, -101] (both from the zoo);
 # success_rate is the landing rate (docs/guide/environments.md).
-# Checkpoints every 5000 MORL steps (each turn) so a stopped run resumes; pre-training (50k steps) is checkpointed
-# only when it ends, so a run stopped inside it starts it again.
+# Checkpoints every 5000 env steps, in pre-training (50k steps) as in the MORL stage (each turn), so a stopped run
+# resumes from its last checkpoint.
 # Time: see docs/results.md ("Not run yet"), measured on this machine's CPU.
 log_dir: logs/evidence_lunar
 threads_per_run: 1
