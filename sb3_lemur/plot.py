@@ -329,7 +329,7 @@ def plot_learning_curves(
     return written
 
 
-FRONT_FIGURES = ("front", "hypervolume", "sparsity", "eum", "cardinality", "front_returns")
+FRONT_FIGURES = ("front", "hypervolume", "hypervolume_discounted", "sparsity", "eum", "cardinality", "front_returns")
 FRONT_SETS = ("final_members", "archive")
 _FRONT_TITLES = {"final_members": "final members", "archive": "policy set (the Pareto archive, re-played)"}
 

@@ -4,7 +4,7 @@
 
 Collects every ``results.json`` under ``LOG_DIR`` (at any depth: a train log tree ``LOG_DIR/<algo>/<env>_<n>/`` or
 an experiment tree ``LOG_DIR/<name>/seed_<s>/<algo>/<env>_1/``, see :mod:`sb3_lemur.experiment`), groups the runs by
-env and method, and writes three tables, each cell the mean ± sample standard deviation (ddof=1) over the group's runs
+env and method, and writes tables, each cell the mean ± sample standard deviation (ddof=1) over the group's runs
 (``n`` of them, one per seed):
 
 - front quality: hypervolume, sparsity and expected utility (EUM) of the final members' front, and the hypervolume as
@@ -12,6 +12,10 @@ env and method, and writes three tables, each cell the mean ± sample standard d
   Pareto archive re-played at the end of the run: MORL/D's output set, what morl-baselines reports and
   ``results.json``'s headline front), where runs have one (older runs: after ``python -m sb3_lemur.evaluate RUN_DIR
   --archive``);
+- discounted returns: the same two hypervolumes over the teachers' discounted returns (the members' gamma: what they
+  optimise, and what morl-baselines' MORL/D scores its fronts on), and their fractions of the Oracle's;
+- native objectives and success, where runs have them: the native returns' hypervolume at ``native_ref_point`` and
+  the success (landing) rates;
 - reward models: the learned rewards' alignment with the teachers' true utilities (spearman, pearson, voc_traj,
   kendall_tau, tac); ``-`` where a method learns none (the Oracle);
 - fairness (FPbRL's own criterion, for every method): the Generalized Gini welfare (weights proportional to 1/2^i on the
@@ -273,6 +277,13 @@ OPTIONAL_FIGURES: list[tuple[str, Callable[[dict[str, Any]], Any]]] = [
 ]
 
 
+# (header, the figure): the hypervolume of the teachers' discounted returns (gamma of the members), at ``ref_point``
+DISCOUNTED_FIGURES: list[tuple[str, Callable[[dict[str, Any]], Any]]] = [
+    ("final members HV", lambda results: (plot.final_members_front(results) or {}).get("hypervolume_discounted")),
+    ("policy set HV", lambda results: (plot.archive_front(results) or {}).get("hypervolume_discounted")),
+]
+
+
 def _figure_cell(figure: Callable[[dict[str, Any]], Any]) -> Callable[[list[plot.Run]], str]:
     def cell(runs: list[plot.Run]) -> str:
         return mean_std([figure(run.results or {}) for run in runs], len(runs))
@@ -385,6 +396,26 @@ def native_and_success(groups: dict[tuple[str, str], list[plot.Run]], runs: Sequ
     ]
 
 
+def discounted_fronts(groups: dict[tuple[str, str], list[plot.Run]], runs: Sequence[plot.Run]) -> list[str]:
+    """The report's section of hypervolumes over the teachers' discounted returns, the objective the members optimise
+    (where some run has one, else none).
+
+    :param groups: as :func:`group_runs` returns them
+    :param runs: the runs
+    """
+    columns: list[Column] = []
+    for header, figure in DISCOUNTED_FIGURES:
+        if any(_number(figure(run.results or {})) is not None for run in runs):
+            columns += [(header, _figure_cell(figure)), (f"{header} / Oracle", _figure_ratio_cell(groups, figure))]
+    if not columns:
+        return []
+    return [
+        "## Discounted returns (hypervolume of the teachers' discounted returns, with the members' gamma: the "
+        "objective they optimise; at the same `ref_point`)",
+        table(groups, columns),
+    ]
+
+
 def render(runs: Sequence[plot.Run], log_dir: str | Path, figures: Sequence[Path] = (), base: Path | None = None) -> str:
     """The report as Markdown.
 
@@ -401,6 +432,7 @@ def render(runs: Sequence[plot.Run], log_dir: str | Path, figures: Sequence[Path
         "## Front quality (teacher returns of the final members, then of the policy set: the Pareto archive re-played "
         "at the end of the run, where runs have one; learned returns, and no hypervolume, for human teachers)",
         table(groups, [*FRONT_COLUMNS, oracle_ratio_column(groups, "final_members"), *archive_columns(groups)]),
+        *discounted_fronts(groups, runs),
         *native_and_success(groups, runs),
         "## Reward models (alignment of the learned rewards with the teachers' true utilities)",
         table(groups, REWARD_COLUMNS),

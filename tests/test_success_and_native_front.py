@@ -104,6 +104,18 @@ def test_the_report_sets_native_hypervolumes_against_the_oracles(lunar_runs: Pat
     assert f"| {native['lemur'] / native['oracle']:.2f} |" in row  # final members' native HV / the Oracle's
 
 
+def test_the_report_sets_discounted_hypervolumes_against_the_oracles(lunar_runs: Path) -> None:
+    runs = find_runs(lunar_runs)
+    section = render(runs, lunar_runs).split("## Discounted returns", 1)[1].split("## ", 1)[0]
+    final = {run.algo: run.results["final_members"]["hypervolume_discounted"] for run in runs}
+    policy_set = {run.algo: run.results["hypervolume_discounted"] for run in runs}  # the headline is the archive's
+    assert all(run.results["front_set"] == "archive" for run in runs)
+    row = next(line for line in section.splitlines() if line.startswith(f"| {LUNAR} | lemur |"))
+    cells = [cell.strip() for cell in row.strip("|").split("|")]
+    assert cells[4] == f"{final['lemur'] / final['oracle']:.2f}"  # final members' discounted HV / the Oracle's
+    assert cells[6] == f"{policy_set['lemur'] / policy_set['oracle']:.2f}"
+
+
 def test_envs_without_a_native_point_or_success_keep_those_figures_null(tmp_path: Path, one_torch_thread) -> None:
     train_main(["--algo", "oracle", "--env", "mo-two-goal-point-v0", "-f", str(tmp_path), "--verbose", "0", "--no-plots",
                 "-params", *TINY_LUNAR])  # fmt: skip
