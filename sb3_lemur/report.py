@@ -264,14 +264,22 @@ def archive_columns(groups: dict[tuple[str, str], list[plot.Run]]) -> list[Colum
     ]
 
 
-def _policy_set_native_hypervolume(results: dict[str, Any]) -> Any:
-    return results.get("native_hypervolume") if results.get("front_set") == "archive" else None
+def _policy_set_native_hypervolume(results: dict[str, Any], key: str = "native_hypervolume") -> Any:
+    return results.get(key) if results.get("front_set") == "archive" else None
 
 
 # (header, the figure in a run's results.json): shown where some run has the figure
 OPTIONAL_FIGURES: list[tuple[str, Callable[[dict[str, Any]], Any]]] = [
     ("final members native HV", lambda results: (results.get("final_members") or {}).get("native_hypervolume")),
     ("policy set native HV", _policy_set_native_hypervolume),
+    (
+        "final members native HV, discounted",
+        lambda results: (results.get("final_members") or {}).get("native_hypervolume_discounted"),
+    ),
+    (
+        "policy set native HV, discounted",
+        lambda results: _policy_set_native_hypervolume(results, "native_hypervolume_discounted"),
+    ),
     ("success rate", lambda results: results.get("success_rate")),
     ("policy set success rate", lambda results: results.get("policy_set_success_rate")),
 ]
@@ -303,7 +311,7 @@ def optional_columns(groups: dict[tuple[str, str], list[plot.Run]]) -> list[Colu
     for header, figure in OPTIONAL_FIGURES:
         if any(_number(figure(run.results or {})) is not None for run in runs):
             columns.append((header, _figure_cell(figure)))
-            if header.endswith("native HV"):
+            if "native HV" in header:
                 columns.append((f"{header} / Oracle", _figure_ratio_cell(groups, figure)))
     return columns
 
@@ -391,7 +399,8 @@ def native_and_success(groups: dict[tuple[str, str], list[plot.Run]], runs: Sequ
     where = "; ".join(f"{env}: {point}" for env, point in points.items()) or "none"
     return [
         "## Native objectives and success (hypervolume of the native vector returns at the config's "
-        f'`native_ref_point`, {where}; success: the share of evaluation episodes with `info["success"]`)',
+        f"`native_ref_point`, {where}, undiscounted and, in the columns that say so, discounted with the members' "
+        'gamma; success: the share of evaluation episodes with `info["success"]`)',
         table(groups, columns),
     ]
 

@@ -267,15 +267,17 @@ def front_alignment(
 FRONT_KEYS = ("front", "front_discounted", "hypervolume", "hypervolume_discounted", "sparsity", "eum", "cardinality")
 
 
-def native_hypervolume(section: dict[str, Any], native_ref_point: Sequence[float] | None) -> float | None:
-    """The hypervolume of a front's native vector returns (``section["native_front"]``) at a reference point in the
-    env's native objectives (``native_ref_point``: MO-LunarLander's is the MORL-Generalization benchmark's), or None
-    without either.
+def native_hypervolume(
+    section: dict[str, Any], native_ref_point: Sequence[float] | None, key: str = "native_front"
+) -> float | None:
+    """The hypervolume of a front's native vector returns (``section[key]``) at a reference point in the env's native
+    objectives (``native_ref_point``: MO-LunarLander's is the MORL-Generalization benchmark's), or None without either.
 
     :param section: a front as ``results.json`` holds it (the headline, ``final_members``)
     :param native_ref_point: one entry per native objective, or None
+    :param key: ``native_front`` (undiscounted returns) or ``native_front_discounted``
     """
-    points = section.get("native_front")
+    points = section.get(key)
     if native_ref_point is None or not points:
         return None
     reference = np.asarray(native_ref_point, dtype=np.float64)
@@ -297,6 +299,7 @@ def final_members_front(population: Any) -> dict[str, Any]:
         out["front_discounted"] = report.get("learned_front")
     out["learned_front"] = [evaluation.learned_return.tolist() for evaluation in population.evaluations]
     out["native_front"] = report.get("native_front")
+    out["native_front_discounted"] = report.get("native_front_discounted")
     return out
 
 
@@ -309,7 +312,8 @@ def run_results(run: RunContext, alignment: dict[str, Any] | None, extra: dict[s
     members' front. ``front_set`` says which set the headline is (``"final_members"`` only when the archive is empty)
     and ``front_returns`` whether its returns are true teacher returns or learned ones (human teachers). With a
     ``native_ref_point`` in the config, ``native_hypervolume`` (and ``final_members``' own) is the hypervolume of the
-    native vector returns (``native_front``) at that point, next to the teacher-utility ``hypervolume``.
+    native vector returns (``native_front``) at that point, next to the teacher-utility ``hypervolume``, and
+    ``native_hypervolume_discounted`` that of the discounted ones (``native_front_discounted``).
 
     :param run: the run (a :class:`~sb3_lemur.runner.Runner`)
     :param alignment: its reward-alignment metrics, or None
@@ -324,6 +328,7 @@ def run_results(run: RunContext, alignment: dict[str, Any] | None, extra: dict[s
     native_ref_point = run.config.native_ref_point
     if final:
         final["native_hypervolume"] = native_hypervolume(final, native_ref_point)
+        final["native_hypervolume_discounted"] = native_hypervolume(final, native_ref_point, "native_front_discounted")
     return without_nan({
         "env": run.env_id,
         "algo": run.algo,
@@ -341,6 +346,8 @@ def run_results(run: RunContext, alignment: dict[str, Any] | None, extra: dict[s
         "native_front": headline.get("native_front"),
         "native_ref_point": native_ref_point,
         "native_hypervolume": native_hypervolume(headline, native_ref_point),
+        "native_front_discounted": headline.get("native_front_discounted"),
+        "native_hypervolume_discounted": native_hypervolume(headline, native_ref_point, "native_front_discounted"),
         "reward_alignment": None if alignment is None else {k: alignment[k] for k in ALIGNMENT_KEYS},
         "success_rate": final.get("success_rate"),
         "policy_set_success_rate": archive.get("success_rate") if archive else None,

@@ -90,6 +90,13 @@ def test_lunar_lander_results_carry_the_landing_rate_and_the_benchmarks_hypervol
         np.testing.assert_allclose(native @ weights.T, section["front"], rtol=1e-4, atol=1e-3)
         expected = hypervolume(native, np.asarray(results["native_ref_point"]))
         assert section["native_hypervolume"] == pytest.approx(expected)
+        # Discounted with the members' gamma, the same: the teacher weights give the discounted teacher front, and
+        # the benchmark's point bounds discounted returns (a cost of at most 1 per step sums to more than -101).
+        discounted = np.asarray(section["native_front_discounted"])
+        np.testing.assert_allclose(discounted @ weights.T, section["front_discounted"], rtol=1e-4, atol=1e-3)
+        assert np.all(discounted[:, 2:] > -101.0)
+        expected = hypervolume(discounted, np.asarray(results["native_ref_point"]))
+        assert expected > 0 and section["native_hypervolume_discounted"] == pytest.approx(expected)
     for rate in (results["success_rate"], results["final_members"]["success_rate"], results["policy_set_success_rate"]):
         assert rate is not None and 0.0 <= rate <= 1.0  # the landing flag reached the evaluation
 
@@ -102,6 +109,8 @@ def test_the_report_sets_native_hypervolumes_against_the_oracles(lunar_runs: Pat
     native_section = markdown.split("## Native objectives", 1)[1]
     row = next(line for line in native_section.splitlines() if line.startswith(f"| {LUNAR} | lemur |"))
     assert f"| {native['lemur'] / native['oracle']:.2f} |" in row  # final members' native HV / the Oracle's
+    header = next(line for line in native_section.splitlines() if line.startswith("| env |"))
+    assert "final members native HV, discounted" in header and "policy set native HV, discounted / Oracle" in header
 
 
 def test_the_report_sets_discounted_hypervolumes_against_the_oracles(lunar_runs: Path) -> None:

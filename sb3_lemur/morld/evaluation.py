@@ -44,6 +44,7 @@ class MemberEvaluation:
     :param teacher_discounted: (m,) the same, discounted, or None
     :param native_return: (d,) undiscounted native vector return (reporting only)
     :param success_rate: fraction of successful episodes, or None
+    :param native_discounted: (d,) the native vector return discounted with gamma (reporting only)
     :param episodes: the raw episodes (for reward-alignment metrics)
     """
 
@@ -53,6 +54,7 @@ class MemberEvaluation:
     teacher_discounted: np.ndarray | None
     native_return: np.ndarray
     success_rate: float | None
+    native_discounted: np.ndarray | None = None
     episodes: list[Episode] = field(default_factory=list, repr=False)
 
 
@@ -173,6 +175,7 @@ def evaluate_member(
         teacher_discounted=teacher_discounted,
         native_return=np.mean([e.native_rewards.sum(0) for e in episodes], axis=0),
         success_rate=float(np.mean(successes)) if successes else None,
+        native_discounted=np.mean([np.asarray(discounted_return(e.native_rewards, gamma)) for e in episodes], axis=0),
         episodes=episodes,
     )
 
