@@ -43,8 +43,8 @@ class MemberEvaluation:
     :param teacher_return: (m,) undiscounted ground-truth teacher-utility return (reporting only), or None
     :param teacher_discounted: (m,) the same, discounted, or None
     :param native_return: (d,) undiscounted native vector return (reporting only)
+    :param native_discounted: (d,) the same, discounted with gamma (reporting only)
     :param success_rate: fraction of successful episodes, or None
-    :param native_discounted: (d,) the native vector return discounted with gamma (reporting only)
     :param episodes: the raw episodes (for reward-alignment metrics)
     """
 
@@ -53,8 +53,8 @@ class MemberEvaluation:
     teacher_return: np.ndarray | None
     teacher_discounted: np.ndarray | None
     native_return: np.ndarray
+    native_discounted: np.ndarray
     success_rate: float | None
-    native_discounted: np.ndarray | None = None
     episodes: list[Episode] = field(default_factory=list, repr=False)
 
 
@@ -174,8 +174,8 @@ def evaluate_member(
         teacher_return=teacher_return,
         teacher_discounted=teacher_discounted,
         native_return=np.mean([e.native_rewards.sum(0) for e in episodes], axis=0),
-        success_rate=float(np.mean(successes)) if successes else None,
         native_discounted=np.mean([np.asarray(discounted_return(e.native_rewards, gamma)) for e in episodes], axis=0),
+        success_rate=float(np.mean(successes)) if successes else None,
         episodes=episodes,
     )
 

@@ -25,16 +25,6 @@ from sb3_lemur.reward_models.base import TransitionReward
 REPORTED_KEYS = ("hypervolume", "hypervolume_discounted", "sparsity", "eum", "cardinality", "success_rate")
 
 
-def native_discounted_front(evaluations: Sequence[Any]) -> list[list[float]] | None:
-    """The discounted native vector returns of evaluations, one row each; None when one lacks them (an evaluation
-    kept in a checkpoint written before they were recorded).
-
-    :param evaluations: :class:`~sb3_lemur.morld.evaluation.MemberEvaluation` objects
-    """
-    rows = [getattr(evaluation, "native_discounted", None) for evaluation in evaluations]
-    return None if any(row is None for row in rows) else [np.asarray(row).tolist() for row in rows]
-
-
 class FrontReporter:
     """Evaluates a population's members, keeps the Pareto archive of evaluated policies, reports and logs the front.
 
@@ -220,7 +210,7 @@ class FrontReporter:
             "front_discounted": discounted.tolist(),
             "learned_front": learned.tolist(),
             "native_front": [replay.native_return.tolist() for replay in replays],
-            "native_front_discounted": native_discounted_front(replays),
+            "native_front_discounted": [replay.native_discounted.tolist() for replay in replays],
             "weights": [np.asarray(entry.weight).tolist() for entry in self.archive.entries],
             "steps": [int(entry.step) for entry in self.archive.entries],
             "members": [int(entry.member) for entry in self.archive.entries],
@@ -260,7 +250,7 @@ class FrontReporter:
             return out
         out["learned_front"] = self.learned_front().tolist()
         out["native_front"] = [e.native_return.tolist() for e in self.evaluations]  # reporting only, as the front
-        out["native_front_discounted"] = native_discounted_front(self.evaluations)
+        out["native_front_discounted"] = [e.native_discounted.tolist() for e in self.evaluations]
         if self.teacher_weights is not None:
             front = np.stack([e.teacher_return for e in self.evaluations])  # type: ignore[misc]  # with teacher weights every evaluation has ground-truth returns
             discounted = np.stack([e.teacher_discounted for e in self.evaluations])  # type: ignore[misc]  # with teacher weights every evaluation has ground-truth returns
