@@ -382,6 +382,8 @@ ROWS = {
     "run_mixture_early_disagreement_wd1e-3": Row("run", "early", "mixture", "disagreement", model=(("weight_decay", 1e-3),)),
     "run_pre30k": Row("pre30000+run"),
     "run_pre30k_mixture_early": Row("pre30000+run", "early", "mixture"),
+    "run_pre100k": Row("pre100000+run"),
+    "run_pre100k_mixture_early": Row("pre100000+run", "early", "mixture"),
     # the paper's main ablation at equal labels
     "run_uniform_ensemble": Row("run", model=(("kind", "ensemble"),)),
     "run_mixture_early_ensemble": Row("run", "early", "mixture", model=(("kind", "ensemble"),)),
