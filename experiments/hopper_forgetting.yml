@@ -5,8 +5,8 @@
 #
 #   python -m sb3_lemur.experiment experiments/hopper_forgetting.yml --max-procs 1
 #
-# Results of passes0 and critic3e-4 (run at commit 910dcbf): docs/evidence/mo-hopper-v5/forgetting/runs/ and
-# docs/results.md (MO-Hopper). zoo_member, psa_off and turn10k have not been run.
+# Results of passes0 and critic3e-4 (run at commit 910dcbf), turn10k and zoo_member (commit 21b1814):
+# docs/evidence/mo-hopper-v5/forgetting/runs/ and docs/results.md (MO-Hopper). psa_off has not been run.
 log_dir: logs/hopper_forgetting
 seeds: [0]
 threads_per_run: 1
