@@ -162,7 +162,8 @@ class Runner:
         self.explorer_timesteps = 0
         self.last_checkpoint_step = 0
         self.unfinished_turn = 0  # env steps left of a MORL turn a stop (or a callback) cut short
-        self.wall_time_s = 0.0
+        self.wall_time_s = 0.0  # of the learn calls that ended; a running one adds its own (see elapsed_wall_time)
+        self._learn_started: float | None = None
         self.last_alignment: dict[str, Any] | None = None
         self.explorer: Any
         self.explorer, self.buffer = explorer_of_config(self.env, config, seed)
@@ -202,7 +203,7 @@ class Runner:
         :param callback: SB3 callback passed to the explorer's and every member's ``learn``
         :param progress_bar: progress bars (explorer, then the MORL stage)
         """
-        start = time.perf_counter()
+        start = self._learn_started = time.perf_counter()
         target = self.config.n_timesteps if total_timesteps is None else int(total_timesteps)
         self.start_labelling()
         try:
@@ -238,7 +239,14 @@ class Runner:
             self.write_policy_set()  # the run's product: its archive, re-played, as SB3 zips
         finally:
             self.wall_time_s += time.perf_counter() - start
+            self._learn_started = None
         return self
+
+    def elapsed_wall_time(self) -> float:
+        """Seconds spent in ``learn`` so far, over every process of the run: what the checkpoints store, so that a run
+        killed between checkpoints resumes with the time up to its last checkpoint."""
+        running = 0.0 if self._learn_started is None else time.perf_counter() - self._learn_started
+        return self.wall_time_s + running
 
     def explore(self, callback: BaseCallback | None = None, progress_bar: bool = False) -> None:
         """Pre-train the explorer on the k-NN state-entropy reward until ``explorer_steps``, checkpointing each chunk.
@@ -609,7 +617,7 @@ class Runner:
             "env_id": self.env_id, "seed": self.seed, "oracle": self.oracle, "algo": self.algo,
             "config": self.config.to_dict(),
             "explorer_timesteps": self.explorer_timesteps, "num_timesteps": self.num_timesteps,
-            **self.schedule.state(), "wall_time_s": self.wall_time_s,
+            **self.schedule.state(), "wall_time_s": self.elapsed_wall_time(),
             "has_population": self.population is not None, "unfinished_turn": self.unfinished_turn,
             "extra": {**self.source.state(), **{key: value for part in self.parts for key, value in part.state().items()}},
         }  # fmt: skip

@@ -5,6 +5,7 @@ never goes back."""
 from __future__ import annotations
 
 import csv
+import json
 import signal
 import subprocess
 import sys
@@ -93,6 +94,9 @@ def test_a_killed_run_resumes_and_asks_every_label_once_at_its_step(
     assert (run_dir / "checkpoint").exists() == checkpointed
     before = label_record(run_dir)
     assert len(before["A"][0]) > 0  # labels were on disk when it died
+    if checkpointed:  # the checkpoint holds the time spent up to it, so the resumed run's wall time counts it
+        saved_wall_time = json.loads((run_dir / "checkpoint" / "lemur.json").read_text())["wall_time_s"]
+        assert saved_wall_time > 0
 
     threads = th.get_num_threads()
     try:
@@ -111,6 +115,8 @@ def test_a_killed_run_resumes_and_asks_every_label_once_at_its_step(
         for name in ("A", "B"):
             np.testing.assert_array_equal(after[name][1], expected[name][1])
     assert results["env_steps"] == 800 and results["queries_per_teacher"] == {"A": 20, "B": 20}
+    if checkpointed:
+        assert results["wall_time_s"] > saved_wall_time
     assert curve(run_dir) == curve(reference)  # rows of lost work dropped: the plot equals the uninterrupted one's
 
 
