@@ -203,7 +203,7 @@ class Runner:
         :param callback: SB3 callback passed to the explorer's and every member's ``learn``
         :param progress_bar: progress bars (explorer, then the MORL stage)
         """
-        start = self._learn_started = time.perf_counter()
+        self._learn_started = time.perf_counter()
         target = self.config.n_timesteps if total_timesteps is None else int(total_timesteps)
         self.start_labelling()
         try:
@@ -238,7 +238,7 @@ class Runner:
             self.save()
             self.write_policy_set()  # the run's product: its archive, re-played, as SB3 zips
         finally:
-            self.wall_time_s += time.perf_counter() - start
+            self.wall_time_s = self.elapsed_wall_time()
             self._learn_started = None
         return self
 
