@@ -1,9 +1,9 @@
 # Evidence on the paper's MO-MetaWorld Drawer-Close (mo-metaworld-drawer-close-v3): LEMUR and the Oracle, 2 seeds
 # each, at the CPU budget of the other MuJoCo evidence (experiments/evidence_hopper.yml, evidence_cheetah.yml), the
-# paper's teachers ([0.6, 0.4]; [0.4, 0.6]) and reward-model settings (zoo_configs/lemur.yml). Prepared, not run yet.
+# paper's teachers ([0.6, 0.4]; [0.4, 0.6]) and reward-model settings (zoo_configs/lemur.yml). Results: docs/results.md ("MO-MetaWorld Drawer-Close").
 #
 #   MUJOCO_GL=osmesa python -m sb3_lemur.experiment experiments/evidence_metaworld.yml --max-procs 1   # resumes
-#   python -m sb3_lemur.report logs/evidence_metaworld -o docs/results_metaworld/report.md
+#   python -m sb3_lemur.report logs/evidence_metaworld -o docs/evidence/mo-metaworld-drawer-close-v3/report.md
 #
 # Budget (the paper's in brackets): 8k pre-training env steps [1e5], 60k MORL env steps over all members [5e5: 12 %],
 # 6 members, turns of 5000 env steps [10 000], M = 300 queries per teacher and session [300], 4 sessions at MORL
@@ -15,7 +15,7 @@
 # results.json's success_rate is Meta-World's info["success"] (the drawer closed at some step of the episode),
 # averaged over the final members' evaluation episodes; policy_set_success_rate over the archive's re-play.
 # Reference point [-100, -100] (zoo); MORL-Generalization has no Meta-World task, so there is no benchmark point.
-# Time: see docs/results.md ("Not run yet"), measured on this machine's CPU.
+# Time: 25 to 33 min per run, two runs at a time on the 2 CPU cores (docs/results.md).
 log_dir: logs/evidence_metaworld
 seeds: [0, 1]
 threads_per_run: 1
