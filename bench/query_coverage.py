@@ -61,7 +61,7 @@ from sb3_lemur.reward_models.settings import RewardModelConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
-from learned_return_probe import oracle_member  # noqa: E402
+from learned_return_probe import archived_policy  # noqa: E402
 from reward_learning import PAPER_LR, PAPER_TEACHERS  # noqa: E402
 
 ENV_ID = "mo-halfcheetah-v5"
@@ -240,7 +240,7 @@ def fixed_policies(cache: Path, oracle: Any, milestones: list[int]) -> dict[str,
     policies[f"explorer_{min(milestones)}"] = lambda obs: model.predict(obs, deterministic=True)[0]
     m = len(oracle.active)
     for i, name in enumerate(oracle.active):
-        policies[f"oracle_{name}"] = oracle_member(oracle, np.eye(m)[i])
+        policies[f"oracle_{name}"] = archived_policy(oracle, np.eye(m)[i])
     return policies
 
 

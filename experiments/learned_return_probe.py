@@ -2,11 +2,15 @@
 
 ``python experiments/learned_return_probe.py RUN_DIR ORACLE_RUN_DIR [--episodes N]``
 
-Plays N episodes each of four policies on a fresh env: keeping still (zero action), uniformly random, and the Oracle
-run's final members closest to each teacher (weights (1, 0) and (0, 1)). For each policy it prints, per teacher,
+Plays N episodes each of six policies on a fresh env: keeping still (zero action), uniformly random, the Oracle run's
+archived policies chosen for each teacher (weights (1, 0) and (0, 1)), and the run's own archived policies chosen for
+the same weights. For each policy it prints, per teacher,
 the mean ground-truth return (the teacher's utility of the native reward vector) and the mean return under the run's
 learned reward model for that teacher. Where a teacher's learned return of keeping still is above that of the
 Oracle's running policies while its true return is far below, the learned reward steers the members to keep still.
+The run's own policies tell whether the learned reward still ranks what the run itself found above keeping still: a
+reward can value the behaviour in the states its labels were cut from and not in the Oracle's (say, a hand parked
+where the labelled segments never held a closed drawer).
 The last line is one JSON object. Both runs need their checkpoints (``evaluate`` loads them the same way).
 """
 
@@ -25,9 +29,9 @@ from sb3_lemur.env_util import make_mo_env
 from sb3_lemur.morld.evaluation import learned_rewards, play_episodes
 
 
-def oracle_member(oracle: Any, weight: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    """The Oracle run's final member closest to ``weight``, as a deterministic policy."""
-    return lambda obs: np.asarray(oracle.predict(obs, weight=weight)[0])
+def archived_policy(run: Any, weight: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """The run's archived policy chosen for ``weight`` (its policy set), as a deterministic policy."""
+    return lambda obs: np.asarray(run.predict(obs, weight=weight)[0])
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -53,7 +57,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     }
     for i, name in enumerate(run.active):
         weight = np.eye(m)[i]
-        policies[f"oracle_member_for_{name}"] = oracle_member(oracle, weight)
+        policies[f"oracle_member_for_{name}"] = archived_policy(oracle, weight)
+    for i, name in enumerate(run.active):
+        policies[f"own_policy_for_{name}"] = archived_policy(run, np.eye(m)[i])
     reward = run.source.reward
     columns = [reward.teacher_names.index(name) for name in run.active]
     env = make_mo_env(env_id)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -46,24 +47,43 @@ def session_speeds(directory: Path, index: int, threshold: float) -> list[dict[s
     return rows
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("run_dirs", nargs="+", type=Path, help="run directories (each holds preferences/<teacher>/)")
-    parser.add_argument("--index", type=int, default=8, help="observation entry (MO-HalfCheetah: 8, forward velocity)")
-    parser.add_argument("--threshold", type=float, default=1.0, help="level whose share is reported")
-    args = parser.parse_args()
+def print_sessions(
+    run_dirs: list[Path],
+    rows_of: Callable[[Path], list[dict[str, float]]],
+    cell: Callable[[dict[str, float]], str],
+) -> dict[str, dict[str, list[dict[str, float]]]]:
+    """For every teacher's label folder of every run: its per-session rows, printed one line per teacher.
+
+    :param run_dirs: run directories (each holds ``preferences/<teacher>/``)
+    :param rows_of: a teacher's label folder to its rows, one per session
+    :param cell: a row to the text printed for it
+    :return: ``{run_dir: {teacher: rows}}``
+    """
     summary: dict[str, dict[str, list[dict[str, float]]]] = {}
-    for run_dir in args.run_dirs:
+    for run_dir in run_dirs:
         teachers = sorted(path for path in (run_dir / "preferences").iterdir() if (path / "meta.json").is_file())
         if not teachers:
             raise SystemExit(f"{run_dir}: no preferences/<teacher>/ label files; pass a run directory")
         summary[str(run_dir)] = {}
         print(run_dir)
         for teacher in teachers:
-            rows = session_speeds(teacher, args.index, args.threshold)
+            rows = rows_of(teacher)
             summary[str(run_dir)][teacher.name] = rows
-            cells = [f"{r['step']}: mean {r['mean']:.2f}, >{args.threshold:g} {r['share_above']:.2f}" for r in rows]
-            print(f"  {teacher.name}  " + " | ".join(cells))
+            print(f"  {teacher.name}  " + " | ".join(cell(r) for r in rows))
+    return summary
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dirs", nargs="+", type=Path, help="run directories (each holds preferences/<teacher>/)")
+    parser.add_argument("--index", type=int, default=8, help="observation entry (MO-HalfCheetah: 8, forward velocity)")
+    parser.add_argument("--threshold", type=float, default=1.0, help="level whose share is reported")
+    args = parser.parse_args()
+    summary = print_sessions(
+        args.run_dirs,
+        lambda folder: session_speeds(folder, args.index, args.threshold),
+        lambda r: f"{r['step']}: mean {r['mean']:.2f}, >{args.threshold:g} {r['share_above']:.2f}",
+    )
     print(json.dumps(summary))
 
 

@@ -50,7 +50,8 @@ def test_probe_reports_the_run_s_learned_and_true_returns_of_each_policy(tiny_ru
     result = probe.main([str(run_dir), str(oracle_dir), "--episodes", "2", "--seed", "7"])
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == json.loads(json.dumps(result))
     returns = result["returns"]
-    assert set(returns) == {"still", "random", "oracle_member_for_A", "oracle_member_for_B"}
+    assert set(returns) == {"still", "random", "oracle_member_for_A", "oracle_member_for_B", "own_policy_for_A",
+                            "own_policy_for_B"}  # fmt: skip
 
     # Recompute "still" by hand: the same seeded episodes, the teachers' anchors on the vector reward, and the run's
     # learned reward model on the same transitions.
@@ -67,6 +68,11 @@ def test_probe_reports_the_run_s_learned_and_true_returns_of_each_policy(tiny_ru
         assert returns["still"][name]["learned"] == pytest.approx(learned, rel=1e-5, abs=1e-5)
     # Different policies, different returns: the probe plays each policy, not one episode four times.
     assert returns["random"]["A"]["true"] != returns["still"]["A"]["true"]
+    # The run's own policy for A is its archived policy for weight (1, 0), replayed on the same seeded episodes.
+    own = play_episodes(lambda obs: np.asarray(run.predict(obs, weight=np.eye(2)[0])[0]), make_mo_env(ENV_ID), 2, 7)
+    anchor = np.asarray(run.teacher("A").anchor, dtype=np.float64)
+    own_true = np.mean([(ep.native_rewards.astype(np.float64) @ anchor).sum() for ep in own])
+    assert returns["own_policy_for_A"]["A"]["true"] == pytest.approx(own_true, rel=1e-6)
 
 
 def test_refit_probe_fits_fresh_models_on_the_run_s_own_labels_with_each_setting(tiny_runs, capsys) -> None:
