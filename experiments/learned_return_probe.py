@@ -58,8 +58,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     for i, name in enumerate(run.active):
         weight = np.eye(m)[i]
         policies[f"oracle_member_for_{name}"] = archived_policy(oracle, weight)
-    for i, name in enumerate(run.active):
-        policies[f"own_policy_for_{name}"] = archived_policy(run, np.eye(m)[i])
+        policies[f"own_policy_for_{name}"] = archived_policy(run, weight)
     reward = run.source.reward
     columns = [reward.teacher_names.index(name) for name in run.active]
     env = make_mo_env(env_id)

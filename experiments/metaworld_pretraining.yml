@@ -1,7 +1,8 @@
 # MO-MetaWorld Drawer-Close: LEMUR and the Oracle with 30k pre-training steps instead of the 8k of
-# experiments/evidence_metaworld.yml (the paper pre-trains for 1e5), everything else as there: 60k MORL env steps, 6 members, turns of 5000 steps, 4 sessions
-# of M = 300 uniform queries per teacher at MORL steps 0, 15k, 30k and 45k, the MuJoCo evidence member. Results:
-# docs/results.md, files under docs/evidence/mo-metaworld-drawer-close-v3/levers/runs/<name>_s<seed>/.
+# experiments/evidence_metaworld.yml (the paper pre-trains for 1e5), everything else as there: 60k MORL env steps,
+# 6 members, turns of 5000 steps, 4 sessions of M = 300 uniform queries per teacher at MORL steps 0, 15k, 30k and 45k,
+# the MuJoCo evidence member. Results: docs/results.md, files under
+# docs/evidence/mo-metaworld-drawer-close-v3/levers/runs/<name>_s<seed>/.
 #
 #   MUJOCO_GL=osmesa python -m sb3_lemur.experiment experiments/metaworld_pretraining.yml --max-procs 2   # resumes
 log_dir: logs/metaworld_pretraining

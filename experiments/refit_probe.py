@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from dataclasses import asdict
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -31,6 +33,9 @@ from sb3_lemur.morld.evaluation import learned_rewards, play_episodes
 from sb3_lemur.reward_models import TeacherRewardModel, VectorRewardModel
 from sb3_lemur.reward_models.settings import RewardModelConfig
 from sb3_lemur.reward_models.training import PreferenceTrainer
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from learned_return_probe import archived_policy  # noqa: E402
 
 RUNNING = "oracle_member_for_{}"
 OWN = "own_policy_for_{}"
@@ -70,9 +75,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     }
     for i, name in enumerate(names):
         weight = np.eye(len(names))[i]
-        policies[RUNNING.format(name)] = lambda obs, w=weight: np.asarray(oracle.predict(obs, weight=w)[0])
+        policies[RUNNING.format(name)] = archived_policy(oracle, weight)
         # The run's own policy for the same weight: on the data its labels were cut from (the Oracle's may run faster).
-        policies[OWN.format(name)] = lambda obs, w=weight: np.asarray(run.predict(obs, weight=w)[0])
+        policies[OWN.format(name)] = archived_policy(run, weight)
     env = make_mo_env(run.env_id)
     episodes = {label: play_episodes(policy, env, args.episodes, 1000) for label, policy in policies.items()}
     env.close()

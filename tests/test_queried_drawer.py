@@ -36,9 +36,10 @@ def test_each_session_reports_closed_and_closing_segments_and_the_hand_near_a_po
     runpy.run_path(str(SCRIPT), run_name="__main__")
     first, second = json.loads(capsys.readouterr().out.strip().splitlines()[-1])[str(run)]["A"]
     assert (first["step"], first["queries"], second["step"], second["queries"]) == (0, 2, 5000, 1)
-    # Session 0: four segments, one closes (0.70 is within 0.055 of 0.74 at its last step only).
+    # The queries drawn at step 0: four segments, one closes (0.70 is within 0.055 of 0.74 at its last step only).
     assert first["closed"] == 0.25 and first["closing"] == 0.25 and np.isclose(first["closed_states"], 1 / 12)
     assert first["near"] == 0 and first["near_closed"] == 0
-    # Session 5000: one of two segments is closed throughout, none closes; all six states have the hand at the point.
+    # The query drawn at step 5000: one of two segments is closed throughout, none closes; the hand is at the point
+    # in all six states.
     assert second["closed"] == 0.5 and second["closing"] == 0.0 and np.isclose(second["closed_states"], 0.5)
     assert second["near"] == 6 and second["near_closed"] == 3
