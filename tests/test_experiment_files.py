@@ -192,6 +192,14 @@ def test_the_shipped_cheetah_evidence_differs_from_the_query_evidence_only_in_it
     assert load_zoo_config("lemur", CHEETAH).population.engine == "sequential"  # batched is behind with LEMUR
 
 
+def test_the_extra_engine_seeds_repeat_the_two_cheetah_evidence_files():
+    extra = configs(EXPERIMENTS / "engine_lemur_cheetah.yml")
+    queries = configs(EXPERIMENTS / "evidence_cheetah_queries.yml")["lemur"][1]
+    shipped = configs(EXPERIMENTS / "evidence_cheetah_shipped.yml")["lemur"][1]
+    assert flatten(extra["lemur_sequential"][1].to_dict()) == flatten(queries.to_dict())
+    assert flatten(extra["lemur_batched_warmup"][1].to_dict()) == flatten(shipped.to_dict())
+
+
 # ---------------------------------------------------------------------- each ablation varies one thing
 
 
