@@ -200,6 +200,18 @@ def test_the_extra_engine_seeds_repeat_the_two_cheetah_evidence_files():
     assert flatten(extra["lemur_batched_warmup"][1].to_dict()) == flatten(shipped.to_dict())
 
 
+def test_the_cadence_lever_differs_from_the_3_member_evidence_in_its_schedule_only():
+    evidence = configs(EXPERIMENTS / "evidence_cheetah_members3.yml")["lemur"][1]
+    cadence = configs(EXPERIMENTS / "cheetah_members3_cadence.yml")["lemur_every_turn"][1]
+    a, b = flatten(evidence.to_dict()), flatten(cadence.to_dict())
+    assert {key for key in a.keys() | b.keys() if a.get(key) != b.get(key)} == {
+        "feedback_steps", "feedback_interval", "queries_per_session",
+    }  # fmt: skip
+    sessions = feedback_schedule(cadence)
+    assert [s.step for s in sessions] == list(range(0, 60_000, 5000))  # one session after every turn
+    assert labels_spent(cadence) == labels_spent(evidence) == 1200
+
+
 # ---------------------------------------------------------------------- each ablation varies one thing
 
 
