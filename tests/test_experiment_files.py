@@ -212,6 +212,17 @@ def test_the_cadence_lever_differs_from_the_3_member_evidence_in_its_schedule_on
     assert labels_spent(cadence) == labels_spent(evidence) == 1200
 
 
+def test_the_cadence_baselines_share_the_lever_s_schedule_and_queries():
+    lever = configs(EXPERIMENTS / "cheetah_members3_cadence.yml")["lemur_every_turn"][1]
+    baselines = configs(EXPERIMENTS / "cheetah_cadence_baselines.yml")
+    ensemble = flatten(baselines["lemur_ensemble_every_turn"][1].to_dict())
+    assert {k for k, v in flatten(lever.to_dict()).items() if ensemble.get(k) != v} == {"reward_model.kind"}
+    utilitarian = baselines["utilitarian_every_turn"][1]
+    assert feedback_schedule(utilitarian) == feedback_schedule(lever)
+    for key in ("query_sampler", "query_source", "query_recent_steps", "query_recent_share", "segment_length"):
+        assert getattr(utilitarian, key) == getattr(lever, key), key
+
+
 # ---------------------------------------------------------------------- each ablation varies one thing
 
 
