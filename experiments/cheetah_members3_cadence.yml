@@ -4,8 +4,8 @@
 # differs in the schedule only: 8k pre-training + 60k MORL env steps, turns of 5000 steps, H = 50, the zoo block's
 # query settings (disagreement over a pool drawn half from the 10k most recent transitions), the sequential engine.
 # The paper asks 13 sessions over 7.5e5 steps, one every 60k; each session here follows a member's turn, so half of
-# its segments come from the policy that just trained. Utilitarian's runs at this budget are those of
-# experiments/evidence_cheetah_queries.yml. Results: docs/results.md, files under
+# its segments come from the policy that just trained. Utilitarian at the same schedule is in
+# experiments/cheetah_cadence_baselines.yml. Results: docs/results.md, files under
 # docs/evidence/mo-halfcheetah-v5/members3/levers/runs/<name>_s<seed>/.
 #
 #   python -m sb3_lemur.experiment experiments/cheetah_members3_cadence.yml --max-procs 2   # resumes; skips finished runs

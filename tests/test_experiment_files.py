@@ -186,8 +186,7 @@ def test_cheetah_asks_by_disagreement_over_the_mixture_and_the_paper_file_unifor
 def test_the_shipped_cheetah_evidence_differs_from_the_query_evidence_only_in_its_engine():
     queries = configs(EXPERIMENTS / "evidence_cheetah_queries.yml")["lemur"][1]
     shipped = configs(EXPERIMENTS / "evidence_cheetah_shipped.yml")["lemur"][1]
-    a, b = flatten(queries.to_dict()), flatten(shipped.to_dict())
-    assert {key for key in a.keys() | b.keys() if a.get(key) != b.get(key)} == {"population.engine", "population.warmup_turns"}
+    assert differing(queries, shipped) == {"population.engine", "population.warmup_turns"}
     assert (shipped.population.engine, shipped.population.warmup_turns) == ("batched", 6)
     assert load_zoo_config("lemur", CHEETAH).population.engine == "sequential"  # batched is behind with LEMUR
 
@@ -203,10 +202,7 @@ def test_the_extra_engine_seeds_repeat_the_two_cheetah_evidence_files():
 def test_the_cadence_lever_differs_from_the_3_member_evidence_in_its_schedule_only():
     evidence = configs(EXPERIMENTS / "evidence_cheetah_members3.yml")["lemur"][1]
     cadence = configs(EXPERIMENTS / "cheetah_members3_cadence.yml")["lemur_every_turn"][1]
-    a, b = flatten(evidence.to_dict()), flatten(cadence.to_dict())
-    assert {key for key in a.keys() | b.keys() if a.get(key) != b.get(key)} == {
-        "feedback_steps", "feedback_interval", "queries_per_session",
-    }  # fmt: skip
+    assert differing(evidence, cadence) == {"feedback_steps", "feedback_interval", "queries_per_session"}
     sessions = feedback_schedule(cadence)
     assert [s.step for s in sessions] == list(range(0, 60_000, 5000))  # one session after every turn
     assert labels_spent(cadence) == labels_spent(evidence) == 1200
@@ -215,8 +211,7 @@ def test_the_cadence_lever_differs_from_the_3_member_evidence_in_its_schedule_on
 def test_the_cadence_baselines_share_the_lever_s_schedule_and_queries():
     lever = configs(EXPERIMENTS / "cheetah_members3_cadence.yml")["lemur_every_turn"][1]
     baselines = configs(EXPERIMENTS / "cheetah_cadence_baselines.yml")
-    ensemble = flatten(baselines["lemur_ensemble_every_turn"][1].to_dict())
-    assert {k for k, v in flatten(lever.to_dict()).items() if ensemble.get(k) != v} == {"reward_model.kind"}
+    assert differing(lever, baselines["lemur_ensemble_every_turn"][1]) == {"reward_model.kind"}
     utilitarian = baselines["utilitarian_every_turn"][1]
     assert feedback_schedule(utilitarian) == feedback_schedule(lever)
     for key in ("query_sampler", "query_source", "query_recent_steps", "query_recent_share", "segment_length"):
@@ -224,6 +219,12 @@ def test_the_cadence_baselines_share_the_lever_s_schedule_and_queries():
 
 
 # ---------------------------------------------------------------------- each ablation varies one thing
+
+
+def differing(a, b) -> set[str]:
+    """The dotted keys whose values differ between two configs."""
+    left, right = flatten(a.to_dict()), flatten(b.to_dict())
+    return {key for key in left.keys() | right.keys() if left.get(key) != right.get(key)}
 
 
 def flatten(value, prefix=""):
