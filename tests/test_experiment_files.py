@@ -218,6 +218,20 @@ def test_the_cadence_baselines_share_the_lever_s_schedule_and_queries():
         assert getattr(utilitarian, key) == getattr(lever, key), key
 
 
+def test_the_budget_runs_scale_the_3_member_evidence_s_steps_and_schedule_only():
+    evidence = configs(EXPERIMENTS / "evidence_cheetah_members3.yml")["oracle"][1]
+    budget = configs(EXPERIMENTS / "cheetah_budget.yml")
+    oracle = budget["oracle_150k"][1]
+    assert differing(evidence, oracle) == {"n_timesteps", "feedback_steps"}
+    assert oracle.n_timesteps == 2.5 * evidence.n_timesteps
+    steps = [s.step for s in feedback_schedule(oracle)]
+    assert steps == [0, 25_000, 65_000, 100_000, 125_000]  # 0, 10k, 25k, 40k, 50k scaled by 2.5, on turn boundaries
+    assert all(step % oracle.population.exchange_every == 0 for step in steps)
+    utilitarian = budget["utilitarian_150k"][1]
+    assert feedback_schedule(utilitarian) == feedback_schedule(oracle)
+    assert labels_spent(utilitarian) == labels_spent(evidence) == 1200
+
+
 # ---------------------------------------------------------------------- each ablation varies one thing
 
 
