@@ -227,6 +227,7 @@ def test_the_budget_runs_scale_the_3_member_evidence_s_steps_and_schedule_only()
     steps = [s.step for s in feedback_schedule(oracle)]
     assert steps == [0, 25_000, 65_000, 100_000, 125_000]  # 0, 10k, 25k, 40k, 50k scaled by 2.5, on turn boundaries
     assert all(step % oracle.population.exchange_every == 0 for step in steps)
+    assert differing(oracle, budget["lemur_150k"][1]) == set()  # the algo is the only difference
     utilitarian = budget["utilitarian_150k"][1]
     assert feedback_schedule(utilitarian) == feedback_schedule(oracle)
     assert labels_spent(utilitarian) == labels_spent(evidence) == 1200
