@@ -233,6 +233,19 @@ def test_the_budget_runs_scale_the_3_member_evidence_s_steps_and_schedule_only()
     assert labels_spent(utilitarian) == labels_spent(evidence) == 1200
 
 
+def test_the_conflict_runs_change_only_the_teachers_and_their_reference_point():
+    evidence = configs(EXPERIMENTS / "evidence_cheetah_members3.yml")["oracle"][1]
+    conflict = configs(EXPERIMENTS / "cheetah_conflict.yml")
+    oracle = conflict["oracle_harder"][1]
+    assert differing(evidence, oracle) == {"teachers", "ref_point"}
+    assert [list(t.weights) for t in oracle.teachers] == [[0.9, 0.1], [0.1, 0.9]]  # the paper's "harder" level
+    assert differing(oracle, conflict["lemur_harder"][1]) == set()
+    utilitarian = conflict["utilitarian_harder"][1]
+    assert feedback_schedule(utilitarian) == feedback_schedule(oracle)
+    assert labels_spent(utilitarian) == 1200
+    assert list(utilitarian.ref_point) == list(oracle.ref_point) == [-430.0, -1860.0]
+
+
 # ---------------------------------------------------------------------- each ablation varies one thing
 
 
