@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
@@ -116,6 +120,27 @@ def add_episodes(
             np.asarray(dones),
             infos,
         )
+
+
+def load_module(path: Path, register: bool = False) -> ModuleType:
+    """Import a script that is not part of the package (``experiments/``, ``bench/``, ``docs/_ext/``) from its path.
+
+    :param path: the ``.py`` file
+    :param register: also put the module in ``sys.modules`` under its stem (scripts whose dataclasses or pickles need it)
+    """
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    if register:
+        sys.modules.setdefault(path.stem, module)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="session")
+def load_script() -> Callable[..., ModuleType]:
+    """:func:`load_module`, for tests that run a script outside the package."""
+    return load_module
 
 
 @pytest.fixture

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
-import sys
 from pathlib import Path
 from types import ModuleType
 
@@ -16,13 +14,8 @@ EXTENSION = Path(__file__).resolve().parents[1] / "docs" / "_ext" / "config_refe
 
 
 @pytest.fixture(scope="module")
-def reference() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("config_reference", EXTENSION)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("config_reference", module)
-    spec.loader.exec_module(module)
-    return module
+def reference(load_script) -> ModuleType:
+    return load_script(EXTENSION, register=True)
 
 
 def every_key() -> list[str]:

@@ -3,8 +3,6 @@ weight-conditioned model recovering its utility (bench/hidden_weight.py on a sma
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -46,12 +44,8 @@ def test_the_answers_at_key_builds_a_simulated_person_and_a_wrong_value_is_refus
         load_zoo_config("lemur", "mo-two-goal-point-v0", overrides=[people.replace("own", "mine")])
 
 
-def test_the_weight_conditioned_model_recovers_a_teacher_that_ignores_the_asked_weight() -> None:
-    spec = importlib.util.spec_from_file_location("hidden_weight", BENCH)
-    assert spec is not None and spec.loader is not None
-    bench = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("hidden_weight", bench)
-    spec.loader.exec_module(bench)
+def test_the_weight_conditioned_model_recovers_a_teacher_that_ignores_the_asked_weight(load_script) -> None:
+    bench = load_script(BENCH, register=True)
     summary = bench.run(
         "mo-two-goal-point-v0", queries=100, epochs=10, rows=("own", "own_shuffled"), settings=("shifted",),
         buffer_steps=3000, heldout_steps=1000, heldout_pairs=300, verbose=False,

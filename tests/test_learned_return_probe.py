@@ -3,7 +3,6 @@ teachers' utilities on the episodes it plays (the probe behind docs/results.md's
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -22,14 +21,6 @@ PROBE = EXPERIMENTS / "learned_return_probe.py"
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def load_probe(path: Path = PROBE):
-    spec = importlib.util.spec_from_file_location(path.stem, path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture(scope="module")
 def tiny_runs(tmp_path_factory) -> tuple[Path, Path]:
     """A LEMUR run (20 labels per teacher) and an Oracle run on the shipped env, at a tiny budget."""
@@ -44,9 +35,9 @@ def tiny_runs(tmp_path_factory) -> tuple[Path, Path]:
     return root / "lemur" / f"{ENV_ID}_1", root / "oracle" / f"{ENV_ID}_1"
 
 
-def test_probe_reports_the_run_s_learned_and_true_returns_of_each_policy(tiny_runs, capsys) -> None:
+def test_probe_reports_the_run_s_learned_and_true_returns_of_each_policy(tiny_runs, capsys, load_script) -> None:
     run_dir, oracle_dir = tiny_runs
-    probe = load_probe()
+    probe = load_script(PROBE)
     result = probe.main([str(run_dir), str(oracle_dir), "--episodes", "2", "--seed", "7"])
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == json.loads(json.dumps(result))
     returns = result["returns"]
@@ -75,9 +66,9 @@ def test_probe_reports_the_run_s_learned_and_true_returns_of_each_policy(tiny_ru
     assert returns["own_policy_for_A"]["A"]["true"] == pytest.approx(own_true, rel=1e-6)
 
 
-def test_refit_probe_fits_fresh_models_on_the_run_s_own_labels_with_each_setting(tiny_runs, capsys) -> None:
+def test_refit_probe_fits_fresh_models_on_the_run_s_own_labels_with_each_setting(tiny_runs, capsys, load_script) -> None:
     run_dir, oracle_dir = tiny_runs
-    refit = load_probe(EXPERIMENTS / "refit_probe.py")
+    refit = load_script(EXPERIMENTS / "refit_probe.py")
     result = refit.main([str(run_dir), str(oracle_dir), "--epochs", "5", "--episodes", "1",
                          "--set", "", "--set", "weight_decay=0.5,hidden_sizes=[8]"])  # fmt: skip
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == json.loads(json.dumps(result))

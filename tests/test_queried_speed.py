@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -14,14 +13,6 @@ from sb3_lemur.preferences.segments import SegmentBatch
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "queried_speed.py"
 
 
-def load_script():
-    spec = importlib.util.spec_from_file_location(SCRIPT.stem, SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def segments(speeds: list[float], horizon: int = 4, obs_dim: int = 3) -> SegmentBatch:
     """Segments whose observation entry 1 is the given speed at every step (other entries random)."""
     rng = np.random.default_rng(0)
@@ -30,12 +21,12 @@ def segments(speeds: list[float], horizon: int = 4, obs_dim: int = 3) -> Segment
     return SegmentBatch(observations=obs, actions=np.zeros((len(speeds), horizon, 2), np.float32), next_observations=obs)
 
 
-def test_each_session_reports_the_mean_and_share_of_its_own_segments(tmp_path, capsys, monkeypatch) -> None:
+def test_each_session_reports_the_mean_and_share_of_its_own_segments(tmp_path, capsys, monkeypatch, load_script) -> None:
     run = tmp_path / "run"
     dataset = PreferenceDataset.open_or_create(run / "preferences" / "A", "A", obs_dim=3, action_dim=2, segment_length=4)
     dataset.append(segments([0.0, 0.5]), segments([0.2, 0.1]), np.array([1.0, 0.0]), step=0)
     dataset.append(segments([2.0, 3.0]), segments([0.0, 1.5]), np.array([0.0, 1.0]), step=5000)
-    script = load_script()
+    script = load_script(SCRIPT)
     monkeypatch.setattr("sys.argv", ["queried_speed.py", str(run), "--index", "1", "--threshold", "1.0"])
     script.main()
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
