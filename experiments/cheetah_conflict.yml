@@ -6,7 +6,8 @@
 # the settings of experiments/evidence_cheetah_members3.yml otherwise: 3 members, 8k pre-training + 60k MORL env steps,
 # the zoo block's query settings, 1200 labels per teacher in 5 sessions of M = 240 at MORL steps 0, 10k, 25k, 40k and
 # 50k, turns of 5000 steps, the sequential engine. The reference point follows the random-policy rule for these
-# teachers (python -c "from sb3_lemur.metrics.reference import *": 20 episodes, mean -266.7 / -1805.9, std 77.6 / 22.7).
+# teachers (sb3_lemur.metrics.reference's random_policy_returns and reference_point with these weights, 20 episodes
+# from seed 0: mean -266.7 / -1805.9, std 77.6 / 22.7).
 # Results: docs/results.md, files under docs/evidence/mo-halfcheetah-v5/conflict/runs/<name>_s<seed>/.
 #
 #   python -m sb3_lemur.experiment experiments/cheetah_conflict.yml --max-procs 2   # resumes; skips finished runs

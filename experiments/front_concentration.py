@@ -6,14 +6,14 @@ For the final members and for the policy set (``front``) of each run, prints the
 run's reference point, that of its best single point, and their ratio. A ratio near 1 means the teachers' utilities
 barely trade off on what the run found: one policy holds almost all the volume, so a method that puts every env step
 into one policy (Utilitarian) competes with a population on equal terms or better. ``--steps`` adds the population's
-own evaluations at those env steps (``validation/hypervolume`` in ``progress.csv``), to compare methods along the run.
+own evaluations at those env steps (``validation/hypervolume`` in ``progress.csv``, read by ``sb3_lemur.plot``'s
+reader), to compare methods along the run.
 The last line is one JSON object: ``{run_dir: {"final_members": {...}, "policy_set": {...}, "own_evaluation": {...}}}``.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from pathlib import Path
 from typing import Any
@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from sb3_lemur.metrics.front import hypervolume
+from sb3_lemur.plot import DEFAULT_X_KEY, HYPERVOLUME_KEY, read_progress
 
 
 def concentration(points: Any, ref_point: Any) -> dict[str, float | int]:
@@ -47,11 +48,11 @@ def own_evaluations(progress: Path, steps: list[int]) -> dict[str, float]:
     :param progress: the run's ``progress.csv``
     :param steps: env steps to report
     """
-    if not progress.is_file():
+    frame = read_progress(progress)
+    if frame is None or HYPERVOLUME_KEY not in frame:
         return {}
-    with progress.open(newline="") as handle:
-        rows = [row for row in csv.DictReader(handle) if row.get("validation/hypervolume")]
-    logged = {int(float(row["population/env_steps"])): float(row["validation/hypervolume"]) for row in rows}
+    rows = frame[[DEFAULT_X_KEY, HYPERVOLUME_KEY]].dropna()
+    logged = {int(step): float(value) for step, value in zip(rows[DEFAULT_X_KEY], rows[HYPERVOLUME_KEY])}
     return {str(step): logged[step] for step in steps if step in logged}
 
 
