@@ -334,3 +334,12 @@ def test_every_reference_point_says_why():
     ref_lines = [line for line in lines if line.strip().startswith("ref_point:")]
     assert len(ref_lines) == len([e for e in configured_envs("lemur") if e != "mo-two-goal-point-discrete-v0"])
     assert all("#" in line and len(line.split("#", 1)[1].strip()) > 20 for line in ref_lines), ref_lines
+
+
+def test_the_solo_engine_runs_differ_from_the_batched_warmup_runs_only_in_their_solo_turns():
+    solo = configs(EXPERIMENTS / "engine_lemur_solo.yml")["lemur_batched_solo"][1]
+    warmup = configs(EXPERIMENTS / "engine_lemur_cheetah.yml")["lemur_batched_warmup"][1]
+    assert differing(warmup, solo) == {"population.warmup_turns"}
+    # Every turn of the MORL stage is solo: 60k steps in turns of ceil(5000 / 6) * 6 = 5004.
+    turn = -(-solo.population.exchange_every // solo.population.pop_size) * solo.population.pop_size
+    assert solo.population.warmup_turns * turn >= solo.n_timesteps > (solo.population.warmup_turns - 1) * turn
