@@ -4,11 +4,12 @@
 # steps the two are the same solo turns; after it, these give one member a whole turn of 5000 env steps, as the
 # sequential engine does, where lemur_batched_warmup has all six members act at once. Seeds 0, 2 and 4 are the three
 # whose lemur_batched_warmup members did not run by 30k (best teacher-A return -85, -3 and -51) and ended at 1.4e6 to
-# 1.5e6. Results: docs/results.md, files under docs/evidence/engine/mo-halfcheetah-v5/runs/lemur_batched_solo_s<seed>/.
+# 1.5e6; seed 1 is one whose members did run by then (336; it ended at 3.74e6). Results: docs/results.md, files
+# under docs/evidence/engine/mo-halfcheetah-v5/runs/lemur_batched_solo_s<seed>/.
 #
 #   python -m sb3_lemur.experiment experiments/engine_lemur_solo.yml --max-procs 2     # resumes; skips finished runs
 log_dir: logs/engine_lemur_solo
-seeds: [0, 2, 4]
+seeds: [0, 1, 2, 4]
 threads_per_run: 1
 runs:
   - name: lemur_batched_solo
