@@ -19,6 +19,7 @@ import copy
 import json
 import os
 import time
+from collections.abc import Callable
 
 import numpy as np
 import torch as th
@@ -123,19 +124,36 @@ def measure(args: argparse.Namespace, batch_size: int) -> dict:
     return medians
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def arguments(doc: str, steps: int, steps_help: str, repeats: int, threads: int, device: str) -> argparse.ArgumentParser:
+    """The options this bench and bench/single_member_update.py share: the env, the buffer, the batch sizes.
+
+    :param doc: the script's docstring (its ``--help``)
+    :param steps: the default of ``--steps``
+    :param steps_help: what ``--steps`` counts
+    :param repeats: the default of ``--repeats``
+    :param threads: the default of ``--threads``
+    :param device: the default of ``--device``
+    """
+    parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="mo-halfcheetah-v5")
-    parser.add_argument("--steps", type=int, default=1200, help="env steps per measurement (over all members)")
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--steps", type=int, default=steps, help=steps_help)
+    parser.add_argument("--repeats", type=int, default=repeats)
+    parser.add_argument("--threads", type=int, default=threads)
     parser.add_argument("--prefill", type=int, default=5000, help="random transitions in the buffer before measuring")
     parser.add_argument("--buffer", type=int, default=100_000)
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=[256, 1024])
-    parser.add_argument("--device", default="auto")
-    args = parser.parse_args()
+    parser.add_argument("--device", default=device)
+    return parser
+
+
+def run(args: argparse.Namespace, measure: Callable[[argparse.Namespace, int], dict], out: dict) -> dict:
+    """Measure at each batch size, printing each as it comes and then the whole as one JSON object on the last line.
+
+    :param args: the parsed options (``--threads`` is applied here)
+    :param measure: ``measure(args, batch_size)`` gives one batch size's figures
+    :param out: the figures so far (the run's settings); the conditions and the wall time are added
+    """
     th.set_num_threads(args.threads)
-    out: dict = {"env": args.env, "pop_size": POP_SIZE, "steps_per_measurement": args.steps, "repeats": args.repeats}
     out["conditions"] = {
         "torch_threads": th.get_num_threads(), "cpu_count": os.cpu_count(), "loadavg_start": os.getloadavg(),
         "device": "cuda" if args.device == "auto" and th.cuda.is_available() else args.device, "torch": th.__version__,
@@ -147,6 +165,12 @@ def main() -> None:
     out["conditions"]["loadavg_end"] = os.getloadavg()
     out["wall_seconds"] = time.perf_counter() - start
     print(json.dumps(out))
+    return out
+
+
+def main() -> None:
+    args = arguments(__doc__, 1200, "env steps per measurement (over all members)", 3, 2, "auto").parse_args()
+    run(args, measure, {"env": args.env, "pop_size": POP_SIZE, "steps_per_measurement": args.steps, "repeats": args.repeats})
 
 
 if __name__ == "__main__":

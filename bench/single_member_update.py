@@ -13,15 +13,12 @@ line is one JSON object; ``ratio`` = SB3's ms / the fused ms (above 1: the fused
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import time
 
 import numpy as np
-import torch as th
 
 # Run as ``python bench/single_member_update.py``, this folder is on the path: the member and buffer are the sibling's.
-from population_engine import filled_storage, learned_reward, population
+from population_engine import arguments, filled_storage, learned_reward, population, run
 
 from sb3_lemur.env_util import make_vec_env
 from sb3_lemur.morld.batched import sample_members
@@ -61,30 +58,8 @@ def measure(args: argparse.Namespace, batch_size: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="mo-halfcheetah-v5")
-    parser.add_argument("--steps", type=int, default=200, help="gradient steps per measurement")
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--prefill", type=int, default=5000, help="random transitions in the buffer before measuring")
-    parser.add_argument("--buffer", type=int, default=100_000)
-    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[256, 1024])
-    parser.add_argument("--device", default="cpu")
-    args = parser.parse_args(argv)
-    th.set_num_threads(args.threads)
-    out: dict = {"env": args.env, "steps_per_measurement": args.steps, "repeats": args.repeats}
-    out["conditions"] = {
-        "torch_threads": th.get_num_threads(), "cpu_count": os.cpu_count(), "loadavg_start": os.getloadavg(),
-        "device": args.device, "torch": th.__version__,
-    }  # fmt: skip
-    start = time.perf_counter()
-    for batch_size in args.batch_sizes:
-        out[f"batch_{batch_size}"] = measure(args, batch_size)
-        print(json.dumps({f"batch_{batch_size}": out[f"batch_{batch_size}"]}), flush=True)
-    out["conditions"]["loadavg_end"] = os.getloadavg()
-    out["wall_seconds"] = time.perf_counter() - start
-    print(json.dumps(out))
-    return out
+    args = arguments(__doc__, 200, "gradient steps per measurement", 5, 1, "cpu").parse_args(argv)
+    return run(args, measure, {"env": args.env, "steps_per_measurement": args.steps, "repeats": args.repeats})
 
 
 if __name__ == "__main__":
