@@ -1,4 +1,4 @@
-# LEMUR on mo-halfcheetah-v5 with each population engine, seeds 3 to 5: more seeds for the comparison of
+# LEMUR on mo-halfcheetah-v5 with each population engine, seeds 3 to 6: more seeds for the comparison of
 # experiments/evidence_cheetah_queries.yml (the sequential engine, seeds 0-2) with experiments/evidence_cheetah_shipped.yml
 # (the batched engine with its first iteration solo, seeds 0-2). Same budget and query settings as both: 8k pre-training
 # + 60k MORL env steps, 6 members, turns of 5000 env steps, 1200 labels per teacher in 5 sessions of M = 240 at MORL
@@ -7,7 +7,7 @@
 #
 #   python -m sb3_lemur.experiment experiments/engine_lemur_cheetah.yml --max-procs 2     # resumes; skips finished runs
 log_dir: logs/engine_lemur_cheetah
-seeds: [3, 4, 5]
+seeds: [3, 4, 5, 6]
 threads_per_run: 1
 runs:
   - name: lemur_sequential
