@@ -58,7 +58,7 @@ mo-halfcheetah-v5:
   query_recent_steps: 10000
   query_recent_share: 0.5
   # The paper's sequential turns: the batched engine (engine: batched, warmup_turns: 6) is ahead with the Oracle but
-  # behind with LEMUR on 6 seeds (0.79x its policy-set hypervolume; docs/results.md).
+  # behind with LEMUR on 7 seeds (0.76x its policy-set hypervolume; docs/results.md).
   teachers:
     - {name: A, weights: [0.6, 0.4]}
     - {name: B, weights: [0.4, 0.6]}
