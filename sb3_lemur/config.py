@@ -102,6 +102,10 @@ class PopulationConfig:
         in every env copy and takes a gradient step per env step, then transfer and PSA); ``pop_size`` is MORL/D's
         first iteration. 0: all members act at once from the start. The sequential engine's turns are all solo turns,
         so it changes nothing there
+    :param warmup_engine: how the batched engine's solo turns collect: ``batched`` (the turn's member acts in every env
+        copy, carrying on the episodes left there) or ``sequential`` (the sequential engine's turn: one env, reset for
+        each member; with the same seed the warm-up is the sequential engine's step for step, and the buffer is then
+        regrouped into one column per member)
     """
 
     pop_size: int = 6
@@ -119,6 +123,7 @@ class PopulationConfig:
     archive_size: int | None = None
     archive_episodes: int | None = None
     warmup_turns: int = 0
+    warmup_engine: str = "batched"
 
 
 @section("member")
@@ -508,6 +513,10 @@ def _validate(config: LemurConfig, where: str) -> None:
         raise ConfigError(f"{where}: population.scalarization must be 'ws' or 'tchebycheff'")
     if config.population.engine not in ("sequential", "batched"):
         raise ConfigError(f"{where}: population.engine {config.population.engine!r} is unknown: use 'sequential' or 'batched'")
+    if config.population.warmup_engine not in ("batched", "sequential"):
+        raise ConfigError(
+            f"{where}: population.warmup_engine {config.population.warmup_engine!r} is unknown: use 'batched' or 'sequential'"
+        )
     if config.population.engine == "batched" and not config.population.shared_buffer:
         raise ConfigError(f"{where}: population.shared_buffer: false needs population.engine: sequential")
 

@@ -72,6 +72,8 @@ def build_morld(lemur: RunContext, single: bool, kwargs: dict[str, Any] | None =
         population_class = BatchedMORLDPopulation
         env = make_vec_env(lemur.env_id, 1 if single else pop.pop_size, seed=lemur.seed + 1000, env_kwargs=config.env_kwargs)
         engine_kwargs["warmup_turns"] = 0 if single else pop.warmup_turns
+        engine_kwargs["warmup_engine"] = pop.warmup_engine
+        engine_kwargs["solo_env"] = lemur.env  # a sequential warm-up's turns run on the run's own env
     return population_class(
         env, lemur.reward, lemur.eval_env, pop_size=1 if single else pop.pop_size, storage=lemur.buffer,
         exchange_every=pop.exchange_every, update_passes=pop.update_passes, neighborhood_size=pop.neighborhood_size,

@@ -339,7 +339,8 @@ class Runner:
         population = self.recipe.population(self)
         population.on_log = self._log_extras
         if getattr(population, "shared_buffer", True):
-            self.buffer = population.storage  # the batched engine regroups it into one column per member
+            # The batched engine regroups it into one column per member (after a sequential warm-up, in place).
+            self.buffer = population.storage
         self.buffer.weight = None  # the explorer's 1-dim weight; members sample through their own views
         population.archive.max_size = self.config.population.archive_size
         population.archive.prune()

@@ -262,3 +262,76 @@ def test_warmup_turns_train_one_member_at_a_time_and_hand_its_actor_on(tmp_path)
     assert float(last["train/member_0/gradient_steps"]) == 100 + population.update_passes + 100
     assert "validation/member_0/gt_teacher_0_return" in header  # its true return per teacher, for reporting
     assert 0 < float(last["time/train_seconds"]) and 0 < float(last["time/eval_seconds"])  # time to front, per turn
+
+
+def test_sequential_warmup_is_the_sequential_engines_turns_then_regroups_in_place(tmp_path) -> None:
+    from sb3_lemur.morld.population import MORLDPopulation
+
+    options = dict(
+        pop_size=2, buffer_size=20_000, exchange_every=200, teacher_weights=TEACHERS, ref_point=[-200.0, -200.0],
+        member_kwargs=copy.deepcopy(dict(TINY, learning_starts=100)), seed=0, neighborhood_size=2,
+    )  # fmt: skip
+    reward = GroundTruthTeacherReward(TEACHERS)
+    sequential = MORLDPopulation(make_vec_env(ENV_ID, 1, seed=5), reward, make_mo_env(ENV_ID), **options)
+    sequential.learn(400)  # MORL/D's first iteration: two turns of 200 steps
+    batched = BatchedMORLDPopulation(
+        make_vec_env(ENV_ID, 2, seed=0), reward, make_mo_env(ENV_ID), warmup_turns=2, warmup_engine="sequential",
+        solo_env=make_vec_env(ENV_ID, 1, seed=5), **options,
+    )  # fmt: skip
+    storage = batched.storage
+    batched.learn(400)
+    # The warm-up is the sequential engine's, step for step: the same transitions and the same learner states.
+    assert storage.n_envs == 1 and storage.pos == 400
+    np.testing.assert_array_equal(storage.observations[:400], sequential.storage.observations[:400])
+    for fused, reference in zip(batched.members, sequential.members, strict=True):
+        assert_same_state(fused, reference, atol=0.0)
+        assert fused._n_updates == reference._n_updates
+    batched.save(tmp_path / "warm")
+    kept = copy.deepcopy(storage)  # the run's buffer file at this checkpoint
+    batched.learn(200)  # all members act at once: the storage, the same object, now has one column per member
+    assert batched.storage is storage and storage.n_envs == 2 and storage.pos == 200 + 100
+    assert all(m.replay_buffer.n_envs == 2 and m.replay_buffer.storage is storage for m in batched.members)
+    assert [m.num_timesteps for m in batched.members] == [300, 300] and batched.env.num_envs == 2
+    # A run resumed at the end of the warm-up regroups the restored buffer when it loads the population.
+    kept.set_reward_function(reward)
+    resumed = BatchedMORLDPopulation(
+        make_vec_env(ENV_ID, 2, seed=0), reward, make_mo_env(ENV_ID), storage=kept, warmup_turns=2,
+        warmup_engine="sequential", solo_env=make_vec_env(ENV_ID, 1, seed=5), **options,
+    )  # fmt: skip
+    assert resumed.storage.n_envs == 1
+    resumed.load_members(tmp_path / "warm")
+    assert resumed.storage is kept and kept.n_envs == 2 and kept.pos == 200 and resumed.env.num_envs == 2
+    resumed.learn(200)
+    assert resumed.num_timesteps == 600 and kept.pos == 300
+
+
+def test_sequential_warmup_needs_the_one_env() -> None:
+    with pytest.raises(ValueError, match="warmup_engine: sequential needs solo_env"):
+        make_batched(warmup_turns=2, warmup_engine="sequential")
+    with pytest.raises(ValueError, match="warmup_engine 'serial' is unknown"):
+        make_batched(warmup_turns=2, warmup_engine="serial")
+
+
+def test_lemur_with_a_sequential_warmup_is_the_sequential_run_until_all_members_act(tmp_path) -> None:
+    from sb3_lemur.config import load_zoo_config
+    from sb3_lemur.lemur import LEMUR
+
+    overrides = ["n_timesteps:1200", "explorer_steps:400", "population.exchange_every:300", "population.pop_size:3",
+                 "queries_per_session:30", "total_queries:60", "feedback_interval:600", "checkpoint_freq:300",
+                 "member.batch_size:32", "member.net_arch:[16, 16]"]  # fmt: skip
+    engines = {
+        "sequential": ["population.engine:sequential"],
+        "warmup": ["population.engine:batched", "population.warmup_turns:3", "population.warmup_engine:sequential"],
+    }
+    runs = {}
+    for name, engine in engines.items():
+        config = load_zoo_config("lemur", ENV_ID, overrides=overrides + engine)
+        runs[name] = LEMUR(ENV_ID, config, tmp_path / name, seed=0, verbose=0)
+        runs[name].learn(600)
+    assert runs["warmup"].buffer.n_envs == 1
+    for reference, member in zip(runs["sequential"].population.members, runs["warmup"].population.members, strict=True):
+        assert_same_state(member, reference, atol=0.0)
+    resumed = LEMUR.load(tmp_path / "warmup", verbose=0)  # a checkpoint inside the warm-up
+    resumed.learn()
+    assert resumed.num_timesteps == 1200 and resumed.buffer is resumed.population.storage and resumed.buffer.n_envs == 3
+    assert [m.num_timesteps for m in resumed.population.members] == [400, 400, 400]  # 300 alone, then 100 at once

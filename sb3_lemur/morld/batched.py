@@ -19,6 +19,8 @@ from sb3_lemur.reward_models.base import TransitionReward
 from sb3_lemur.scalarization import scalarize
 
 ENGINES = ("sequential", "batched")
+# How the batched engine runs its warm-up's solo turns (``warmup_turns``).
+WARMUP_ENGINES = ("batched", "sequential")
 # Member options (make_member / SAC keyword arguments) whose effect the fused update reproduces.
 BATCHED_MEMBER_OPTIONS = {
     "learning_rate", "critic_learning_rate", "batch_size", "gamma", "tau", "learning_starts", "train_freq",
@@ -89,6 +91,17 @@ def regroup_columns(storage: RelabelingReplayBuffer, n_columns: int) -> Relabeli
     return regrouped
 
 
+def regroup_columns_in_place(storage: RelabelingReplayBuffer, n_columns: int) -> None:
+    """:func:`regroup_columns` into ``storage`` itself, so every holder of the object (the run, the population) sees
+    the new layout. Views made before (:meth:`~sb3_lemur.buffers.RelabelingReplayBuffer.view`) record the old column
+    count: make new ones.
+
+    :param storage: the buffer
+    :param n_columns: the new number of columns
+    """
+    storage.__dict__.update(regroup_columns(storage, n_columns).__dict__)
+
+
 def sample_members(
     storage: RelabelingReplayBuffer,
     weights: np.ndarray,
@@ -156,10 +169,15 @@ class BatchedMORLDPopulation(MORLDPopulation):
     apply here). The stacked state is pulled from the members at the start of a turn and pushed back at its end, so
     the members remain ordinary SB3 ``SAC`` objects for ``predict``, evaluation, transfer, the archive and zips.
 
-    With ``warmup_turns`` > 0 the first turns are solo turns, as the sequential engine's: the turn's member acts in
-    all N envs and takes one gradient step per env step (SB3's own ``train``), the others ``update_passes`` after it, and
-    then evaluation, transfer and PSA as after any turn. ``warmup_turns = pop_size`` is MORL/D's first iteration, whose
-    weight transfer hands each trained actor on to its untrained neighbours; all members act at once after it.
+    With ``warmup_turns`` > 0 the first turns are solo turns, as the sequential engine's: one member collects and takes
+    one gradient step per env step (SB3's own ``train``), the others ``update_passes`` after it, and then evaluation,
+    transfer and PSA as after any turn. ``warmup_turns = pop_size`` is MORL/D's first iteration, whose weight transfer
+    hands each trained actor on to its untrained neighbours; all members act at once after it. ``warmup_engine``
+    says how a solo turn collects: ``"batched"``, the turn's member acts in all N envs (``steps / N`` each, carrying
+    on the episodes the previous member left there); ``"sequential"``, the sequential engine's own turn (one env,
+    ``solo_env``, reset for each member; the storage in one column), so with the same seed the warm-up is the
+    sequential engine's step for step. The storage is then regrouped into N columns, in place, at the first turn in
+    which all members act.
 
     :param env: a VecEnv with one env per member (``num_envs == pop_size``)
     :param reward_function: as :class:`MORLDPopulation`
@@ -167,6 +185,8 @@ class BatchedMORLDPopulation(MORLDPopulation):
     :param storage: a buffer to share; regrouped into ``pop_size`` columns if it has another number
     :param shared_minibatch: one index set for all members per gradient step instead of one each
     :param warmup_turns: solo turns before all members act at once
+    :param warmup_engine: ``"batched"`` or ``"sequential"``: how the solo turns collect (above)
+    :param solo_env: the one-env VecEnv of the sequential warm-up (the run's env; needed for ``"sequential"``)
     :param kwargs: the other :class:`MORLDPopulation` arguments
     """
 
@@ -178,10 +198,17 @@ class BatchedMORLDPopulation(MORLDPopulation):
         storage: RelabelingReplayBuffer | None = None,
         shared_minibatch: bool = False,
         warmup_turns: int = 0,
+        warmup_engine: str = "batched",
+        solo_env: VecEnv | None = None,
         **kwargs: Any,
     ):
         if warmup_turns < 0:
             raise ValueError(f"warmup_turns must be >= 0, got {warmup_turns}")
+        if warmup_engine not in WARMUP_ENGINES:
+            raise ValueError(f"warmup_engine {warmup_engine!r} is unknown: use 'batched' or 'sequential'")
+        sequential_warmup = warmup_engine == "sequential" and warmup_turns > 0
+        if sequential_warmup and (solo_env is None or solo_env.num_envs != 1):
+            raise ValueError("warmup_engine: sequential needs solo_env, a VecEnv with one env (the sequential engine's)")
         pop_size = int(kwargs.get("pop_size", 6))
         if not isinstance(env.action_space, spaces.Box):
             raise ValueError(CONTINUOUS_ONLY_MESSAGE.format(space=env.action_space))
@@ -192,11 +219,14 @@ class BatchedMORLDPopulation(MORLDPopulation):
         if not kwargs.get("shared_buffer", True):
             raise ValueError("population.shared_buffer: false needs population.engine: sequential")
         check_batched_engine(env.action_space, kwargs.get("member_kwargs") or {})
-        if storage is not None and storage.n_envs != pop_size:
+        if storage is not None and storage.n_envs != pop_size and not sequential_warmup:
             storage = regroup_columns(storage, pop_size)
-        super().__init__(env, reward_function, eval_env, storage=storage, **kwargs)
+        # A sequential warm-up makes the members on the one env, as the sequential engine does (SB3 seeds it).
+        super().__init__(solo_env if sequential_warmup else env, reward_function, eval_env, storage=storage, **kwargs)
         self.shared_minibatch = shared_minibatch
         self.warmup_turns = warmup_turns
+        self.warmup_engine = warmup_engine
+        self.batched_env = env
         self.stacked = StackedSAC(self.members)
         self._last_obs: np.ndarray | None = None
         self._iterations = 0
@@ -210,7 +240,10 @@ class BatchedMORLDPopulation(MORLDPopulation):
         :return: env steps collected
         """
         if self.iteration * self.pop_size + index < self.warmup_turns:
+            if self.warmup_engine == "sequential":
+                return super()._collect_and_train(index, steps, callback)
             return self._solo_turn(index, steps, callback)
+        self._enter_fused_phase()
         n, storage = self.pop_size, self.storage
         first = self.members[0]
         train_freq = first.train_freq.frequency
@@ -248,6 +281,29 @@ class BatchedMORLDPopulation(MORLDPopulation):
         if callback is not None:
             callback.on_training_end()
         return done_iterations * n
+
+    def _enter_fused_phase(self) -> None:
+        """After a sequential warm-up: the storage regrouped into one column per member (each member gets a new view)
+        and the N envs in place of the one (reset at the next turn). Does nothing once done."""
+        if self.storage.n_envs != self.pop_size:
+            regroup_columns_in_place(self.storage, self.pop_size)
+            for index, member in enumerate(self.members):
+                member.replay_buffer = self.storage.view(self.weights[index])
+        if self.env is not self.batched_env:
+            self.env = self.batched_env
+            for member in self.members:
+                # What SB3's set_env does, whose check refuses another number of envs (the spaces are the same).
+                member.env, member.n_envs, member._last_obs = self.batched_env, self.batched_env.num_envs, None
+            self._last_obs = None
+
+    def load_members(self, directory: Any) -> None:
+        """:meth:`MORLDPopulation.load_members`, then the fused phase's storage and envs if the warm-up is over.
+
+        :param directory: the folder
+        """
+        super().load_members(directory)
+        if self.iteration * self.pop_size + self.current_member >= self.warmup_turns:
+            self._enter_fused_phase()
 
     def _begin_turn(self, model: Any, callback: BaseCallback | None) -> None:
         """Start the turn's callback on ``model`` and reset the envs before the first turn.
