@@ -19,7 +19,8 @@ The last line is one JSON object: ``{"ours": {"hypervolume", "env_steps", ...}, 
 with ``ratio`` = HV ours / HV peer (means over seeds) for the first ours and the first peer run asked for, and
 ``time_ratio``: the wall time our run needs to first reach the peer's final hypervolume (on its own evaluation after
 each turn), over the peer's wall time for its whole run. ``ours:<variant>@<engine>`` picks our population engine
-(``sequential``, ``batched``, ``batched-warmup``: batched after a first iteration of solo turns).
+(``sequential``, ``batched``, ``batched-warmup``: batched after a first iteration of solo turns, each in the six env
+copies; ``batched-seqwarmup``: batched after a first iteration run as the sequential engine's turns).
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ ENGINES: dict[str, dict[str, Any]] = {
     "sequential": dict(),
     "batched": dict(engine="batched"),
     "batched-warmup": dict(engine="batched", warmup_turns=6),
+    "batched-seqwarmup": dict(engine="batched", warmup_turns=6, warmup_engine="sequential"),
 }
 # The peer's variants: MOSAC arguments. "default" is morl-baselines' (q_lr 1e-3) at batch 256; "paper" the paper's
 # Appendix E values on Cheetah (Q LR 3e-4, batch 1024).
@@ -129,6 +131,8 @@ def run_ours(variant: str, args: argparse.Namespace, seed: int) -> dict[str, Any
     kwargs = dict(batch_size=256, learning_starts=1000, policy_kwargs=dict(net_arch=[256, 256]))
     kwargs.update(OURS[variant])
     batched = options.pop("engine", None) == "batched"
+    if options.get("warmup_engine") == "sequential":
+        options["solo_env"] = make_vec_env(args.env, 1, seed=seed)  # the sequential engine's env and seed
     population_class = BatchedMORLDPopulation if batched else MORLDPopulation
     population = population_class(
         make_vec_env(args.env, 6 if batched else 1, seed=seed), GroundTruthTeacherReward(TEACHERS), make_mo_env(args.env),
