@@ -238,6 +238,8 @@ def test_batched_engine_config_errors() -> None:
     assert (shipped.population.engine, shipped.population.warmup_turns) == ("sequential", 3)
     with pytest.raises(ConfigError, match="population.warmup_turns must be >= 0, got -1"):
         load_zoo_config("lemur", ENV_ID, overrides=["population.engine:batched", "population.warmup_turns:-1"])
+    with pytest.raises(ConfigError, match="population.warmup_engine 'serial' is unknown: use 'batched' or 'sequential'"):
+        load_zoo_config("lemur", ENV_ID, overrides=["population.engine:batched", "population.warmup_engine:serial"])
 
 
 def test_warmup_turns_train_one_member_at_a_time_and_hand_its_actor_on(tmp_path) -> None:

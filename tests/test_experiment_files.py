@@ -343,3 +343,15 @@ def test_the_solo_engine_runs_differ_from_the_batched_warmup_runs_only_in_their_
     # Every turn of the MORL stage is solo: 60k steps in turns of ceil(5000 / 6) * 6 = 5004.
     turn = -(-solo.population.exchange_every // solo.population.pop_size) * solo.population.pop_size
     assert solo.population.warmup_turns * turn >= solo.n_timesteps > (solo.population.warmup_turns - 1) * turn
+
+
+def test_the_sequential_warmup_runs_differ_from_the_batched_warmup_runs_only_in_how_the_warmup_collects():
+    runs = configs(EXPERIMENTS / "engine_seqwarmup_cheetah.yml")
+    lemur, oracle = runs["lemur_batched_seqwarmup"][1], runs["batched_seqwarmup"][1]
+    assert differing(configs(EXPERIMENTS / "engine_lemur_cheetah.yml")["lemur_batched_warmup"][1], lemur) == {
+        "population.warmup_engine"
+    }
+    assert differing(configs(EXPERIMENTS / "engine_cheetah.yml")["batched_warmup"][1], oracle) == {"population.warmup_engine"}
+    assert lemur.population.warmup_engine == oracle.population.warmup_engine == "sequential"
+    # LEMUR on every seed the sequential engine ran (0-2 in evidence_cheetah_queries.yml, 3-6 in engine_lemur_cheetah.yml).
+    assert runs["lemur_batched_seqwarmup"][0].seeds == (0, 1, 2, 3, 4, 5, 6)
