@@ -5,7 +5,9 @@
 #
 # Paper budget: every run uses zoo_configs/lemur.yml's mo-halfcheetah-v5 block (7.5e5 MORL steps, 1e5
 # pre-training steps, 3900 queries per teacher: 13 sessions of 300, K = 60000) and changes only the keys in its params; 5 seeds (0-4).
-# Without a shared buffer each member keeps its own, which only the sequential engine does, so that run names it.
+# Without a shared buffer each member keeps its own, which only the sequential engine does, so that run names it; the
+# others take the block's engine (batched after the sequential engine's own first iteration, as much per env step on
+# this env: docs/results.md).
 #
 #   python -m sb3_lemur.experiment experiments/ablation_components.yml --max-procs 5
 #   python -m sb3_lemur.report logs/ablation_components

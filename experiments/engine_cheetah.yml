@@ -17,7 +17,8 @@ runs:
     env: mo-halfcheetah-v5
     params: &budget ["explorer_steps:8000", "explorer.learning_starts:1000", "n_timesteps:60000",
                      "population.exchange_every:5000", "checkpoint_freq:5000",
-                     "population.engine:batched", "population.warmup_turns:6"]
+                     "population.engine:batched", "population.warmup_turns:6",
+                     "population.warmup_engine:batched"]
   - name: batched
     algo: oracle
     env: mo-halfcheetah-v5

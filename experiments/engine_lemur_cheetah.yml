@@ -23,4 +23,5 @@ runs:
     params: ["explorer_steps:8000", "explorer.learning_starts:1000", "n_timesteps:60000",
              "population.exchange_every:5000", "queries_per_session:240", "total_queries:1200",
              "feedback_steps:[0, 10000, 25000, 40000, 50000]", "checkpoint_freq:5000",
-             "population.engine:batched", "population.warmup_turns:6"]
+             "population.engine:batched", "population.warmup_turns:6",
+             "population.warmup_engine:batched"]

@@ -186,9 +186,13 @@ def test_cheetah_asks_by_disagreement_over_the_mixture_and_the_paper_file_unifor
 def test_the_shipped_cheetah_evidence_differs_from_the_query_evidence_only_in_its_engine():
     queries = configs(EXPERIMENTS / "evidence_cheetah_queries.yml")["lemur"][1]
     shipped = configs(EXPERIMENTS / "evidence_cheetah_shipped.yml")["lemur"][1]
-    assert differing(queries, shipped) == {"population.engine", "population.warmup_turns"}
+    assert differing(queries, shipped) == {"population.engine", "population.warmup_engine"}
     assert (shipped.population.engine, shipped.population.warmup_turns) == ("batched", 6)
-    assert load_zoo_config("lemur", CHEETAH).population.engine == "sequential"  # batched is behind with LEMUR
+    assert shipped.population.warmup_engine == "batched"  # the solo turns in the six env copies: behind with LEMUR
+    # The zoo block's engine: batched after the sequential engine's own first iteration.
+    zoo = load_zoo_config("lemur", CHEETAH).population
+    assert (zoo.engine, zoo.warmup_turns, zoo.warmup_engine) == ("batched", 6, "sequential")
+    assert load_zoo_config("lemur", CHEETAH, ZOO / "paper" / "lemur.yml").population.engine == "sequential"
 
 
 def test_the_extra_engine_seeds_repeat_the_two_cheetah_evidence_files():
@@ -267,7 +271,8 @@ def flatten(value, prefix=""):
 # What each family's runs may change against the default config of their algo and env (one thing: a teacher panel
 # comes with its reference point; a budget with its per-session share).
 VARIED = {
-    "components": [set(), {"population.shared_buffer"}, {"population.relabel"}, {"explorer_steps"}],
+    # Without a shared buffer only the sequential engine runs (the batched one needs it), so that run names it too.
+    "components": [set(), {"population.shared_buffer", "population.engine"}, {"population.relabel"}, {"explorer_steps"}],
     "label_noise": [{"teachers"}],
     "query_budget": [{"total_queries", "queries_per_session"}, set()],
     "query_length": [{"segment_length"}, set()],

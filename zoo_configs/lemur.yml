@@ -23,7 +23,7 @@ default: &default
     kappa: 30.0
     epochs_first: 100
     epochs_update: 30
-  population:
+  population: &population
     pop_size: 6
     exchange_every: 10000
     update_passes: 10
@@ -57,8 +57,10 @@ mo-halfcheetah-v5:
   query_source: mixture
   query_recent_steps: 10000
   query_recent_share: 0.5
-  # The paper's sequential turns: the batched engine (engine: batched, warmup_turns: 6) is ahead with the Oracle but
-  # behind with LEMUR on 7 seeds (0.76x its policy-set hypervolume; docs/results.md).
+  # Not the paper's sequential turns after the first iteration: the first iteration is the sequential engine's own six
+  # turns, then all members act at once and learn in one fused update (docs/guide/morld.md). With LEMUR (7 seeds) and
+  # the Oracle (3 seeds) as much per env step as the sequential engine, in less wall time (docs/results.md).
+  population: {<<: *population, engine: batched, warmup_turns: 6, warmup_engine: sequential}
   teachers:
     - {name: A, weights: [0.6, 0.4]}
     - {name: B, weights: [0.4, 0.6]}

@@ -12,6 +12,7 @@ mo-halfcheetah-v5:
   query_source: uniform
   member: {learning_rate: !!float 3e-4, critic_learning_rate: !!float 3e-4, ent_coef_learning_rate: null, network_init: sb3,
            batch_size: 1024, gamma: 0.99, target_entropy_scale: 0.3, net_arch: [256, 256]}
+  population: {engine: sequential}  # MORL/D's turns (Algorithm 1); the zoo block's batched engine after the first iteration
 
 # Not a paper task: the shipped env's batched engine, back to MORL/D's sequential turns.
 mo-two-goal-point-v0:
