@@ -222,7 +222,8 @@ class BatchedMORLDPopulation(MORLDPopulation):
         if storage is not None and storage.n_envs != pop_size and not sequential_warmup:
             storage = regroup_columns(storage, pop_size)
         # A sequential warm-up makes the members on the one env, as the sequential engine does (SB3 seeds it).
-        super().__init__(solo_env if sequential_warmup else env, reward_function, eval_env, storage=storage, **kwargs)
+        member_env = solo_env if sequential_warmup and solo_env is not None else env
+        super().__init__(member_env, reward_function, eval_env, storage=storage, **kwargs)
         self.shared_minibatch = shared_minibatch
         self.warmup_turns = warmup_turns
         self.warmup_engine = warmup_engine
