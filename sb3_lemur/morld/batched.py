@@ -240,7 +240,7 @@ class BatchedMORLDPopulation(MORLDPopulation):
         :param callback: SB3 callback, called once per iteration (N env steps); its model is member 0
         :return: env steps collected
         """
-        if self.iteration * self.pop_size + index < self.warmup_turns:
+        if self._is_solo_turn(index):
             if self.warmup_engine == "sequential":
                 return super()._collect_and_train(index, steps, callback)
             return self._solo_turn(index, steps, callback)
@@ -283,6 +283,10 @@ class BatchedMORLDPopulation(MORLDPopulation):
             callback.on_training_end()
         return done_iterations * n
 
+    def _is_solo_turn(self, index: int) -> bool:
+        """Whether member ``index``'s turn in the current iteration is one of the first ``warmup_turns``."""
+        return self.iteration * self.pop_size + index < self.warmup_turns
+
     def _enter_fused_phase(self) -> None:
         """After a sequential warm-up: the storage regrouped into one column per member (each member gets a new view)
         and the N envs in place of the one (reset at the next turn). Does nothing once done."""
@@ -303,7 +307,7 @@ class BatchedMORLDPopulation(MORLDPopulation):
         :param directory: the folder
         """
         super().load_members(directory)
-        if self.iteration * self.pop_size + self.current_member >= self.warmup_turns:
+        if not self._is_solo_turn(self.current_member):
             self._enter_fused_phase()
 
     def _begin_turn(self, model: Any, callback: BaseCallback | None) -> None:
