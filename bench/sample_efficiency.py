@@ -288,6 +288,11 @@ def main() -> None:
             engine and (side != "ours" or engine not in ENGINES)
         ):
             parser.error(f"--runs {run!r}: use ours:<{'|'.join(OURS)}>[@<{'|'.join(ENGINES)}>] or peer:<{'|'.join(PEER)}>")
+    if any(run.startswith("peer:") for run in [*args.runs, args.job or ""]):
+        import importlib.util
+
+        if importlib.util.find_spec("morl_baselines") is None:
+            parser.error("--runs peer:...: morl-baselines is not installed; pip install -e '.[bench]'")
     Path(args.out).mkdir(parents=True, exist_ok=True)
     if args.job:
         job(args)
