@@ -20,7 +20,8 @@ with ``ratio`` = HV ours / HV peer (means over seeds) for the first ours and the
 ``time_ratio``: the wall time our run needs to first reach the peer's final hypervolume (on its own evaluation after
 each turn), over the peer's wall time for its whole run. ``ours:<variant>@<engine>`` picks our population engine
 (``sequential``, ``batched``, ``batched-warmup``: batched after a first iteration of solo turns, each in the six env
-copies; ``batched-seqwarmup``: batched after a first iteration run as the sequential engine's turns).
+copies; ``batched-seqwarmup``: batched after a first iteration run as the sequential engine's turns; ``batched-seqwarmup3``:
+the same after only three such turns).
 """
 
 from __future__ import annotations
@@ -71,6 +72,7 @@ ENGINES: dict[str, dict[str, Any]] = {
     "batched": dict(engine="batched"),
     "batched-warmup": dict(engine="batched", warmup_turns=6),
     "batched-seqwarmup": dict(engine="batched", warmup_turns=6, warmup_engine="sequential"),
+    "batched-seqwarmup3": dict(engine="batched", warmup_turns=3, warmup_engine="sequential"),
 }
 # The peer's variants: MOSAC arguments. "default" is morl-baselines' (q_lr 1e-3) at batch 256; "paper" the paper's
 # Appendix E values on Cheetah (Q LR 3e-4, batch 1024).
