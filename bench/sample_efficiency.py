@@ -16,7 +16,8 @@ and written to ``--out/<side>-<variant>-s<seed>.json``; a rerun skips finished j
     python bench/sample_efficiency.py --runs ours:default@batched peer:default   # our batched engine against the peer
 
 The last line is one JSON object: ``{"ours": {"hypervolume", "env_steps", ...}, "peer": {...}, "ratio": ..., "runs": ...}``
-with ``ratio`` = HV ours / HV peer (means over seeds) for the first ours and the first peer run asked for, and
+(``--summary-only``: from the jobs already in ``--out``, running none) with ``ratio`` = HV ours / HV peer (means over
+the seeds found) for the first ours and the first peer run asked for, and
 ``time_ratio``: the wall time our run needs to first reach the peer's final hypervolume (on its own evaluation after
 each turn), over the peer's wall time for its whole run. ``ours:<variant>@<engine>`` picks our population engine
 (``sequential``, ``batched``, ``batched-warmup``: batched after a first iteration of solo turns, each in the six env
@@ -275,6 +276,7 @@ def main() -> None:
     parser.add_argument("--runs", nargs="+", default=["ours:default", "peer:default"])
     parser.add_argument("--eval-episodes", type=int, default=3)
     parser.add_argument("--jobs", type=int, default=2, help="jobs at a time")
+    parser.add_argument("--summary-only", action="store_true", help="print the summary of the finished jobs; run none")
     parser.add_argument("--threads", type=int, default=1, help="torch threads per job")
     parser.add_argument("--out", default="bench/results/sample_efficiency")
     parser.add_argument("--job", help=argparse.SUPPRESS)
@@ -290,7 +292,7 @@ def main() -> None:
             engine and (side != "ours" or engine not in ENGINES)
         ):
             parser.error(f"--runs {run!r}: use ours:<{'|'.join(OURS)}>[@<{'|'.join(ENGINES)}>] or peer:<{'|'.join(PEER)}>")
-    if any(run.startswith("peer:") for run in [*args.runs, args.job or ""]):
+    if not args.summary_only and any(run.startswith("peer:") for run in [*args.runs, args.job or ""]):
         import importlib.util
 
         if importlib.util.find_spec("morl_baselines") is None:
@@ -300,7 +302,7 @@ def main() -> None:
         job(args)
         return
     todo = [(run, seed) for seed in args.seeds for run in args.runs
-            if not (Path(args.out) / f"{run.replace(':', '-')}-s{seed}.json").exists()]  # fmt: skip
+            if not args.summary_only and not (Path(args.out) / f"{run.replace(':', '-')}-s{seed}.json").exists()]  # fmt: skip
     running: list[subprocess.Popen] = []
     common = ["--env", args.env, "--steps", str(args.steps), "--exchange", str(args.exchange), "--out", args.out,
               "--eval-episodes", str(args.eval_episodes), "--threads", str(args.threads)]  # fmt: skip

@@ -51,3 +51,19 @@ def test_a_peer_run_without_morl_baselines_is_refused_before_any_job(load_script
     assert stop.value.code == 2
     assert "morl-baselines is not installed; pip install -e '.[bench]'" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_summary_only_reads_the_finished_jobs_and_runs_none(load_script, tmp_path, monkeypatch, capsys) -> None:
+    bench = load_script(BENCH)
+    variant = bench.resolve_alias("ours:default")[5:]
+    for seed in (0, 1, 2):
+        write_job(tmp_path, "ours", variant, seed, hypervolume=10.0 * (seed + 1), wall_s=10.0, curve=[[1, 5.0, 40.0]])
+    write_job(tmp_path, "peer", "default", 0, hypervolume=40.0, wall_s=50.0)  # the peer's seeds 1 and 2 never ran
+    monkeypatch.setattr(bench.subprocess, "Popen", lambda *a, **k: pytest.fail("a job was started"))
+    argv = ["sample_efficiency.py", "--seeds", "0", "1", "2", "--out", str(tmp_path), "--summary-only"]
+    monkeypatch.setattr(sys, "argv", argv)
+    bench.main()
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["runs"][f"ours:{variant}"]["seeds"] == [0, 1, 2] and out["runs"]["peer:default"]["seeds"] == [0]
+    assert out["ratio"] == pytest.approx(20.0 / 40.0)
+    assert out["time_ratio"] == pytest.approx(5.0 / 50.0)
