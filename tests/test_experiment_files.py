@@ -360,3 +360,11 @@ def test_the_sequential_warmup_runs_differ_from_the_batched_warmup_runs_only_in_
     assert lemur.population.warmup_engine == oracle.population.warmup_engine == "sequential"
     # LEMUR on every seed the sequential engine ran (0-2 in evidence_cheetah_queries.yml, 3-6 in engine_lemur_cheetah.yml).
     assert runs["lemur_batched_seqwarmup"][0].seeds == (0, 1, 2, 3, 4, 5, 6)
+
+
+def test_the_three_turn_warmup_runs_differ_from_the_six_turn_ones_only_in_their_warmup_turns():
+    six = configs(EXPERIMENTS / "engine_seqwarmup_cheetah.yml")
+    three = configs(EXPERIMENTS / "engine_seqwarmup3_cheetah.yml")
+    for a, b in (("lemur_batched_seqwarmup", "lemur_batched_seqwarmup3"), ("batched_seqwarmup", "batched_seqwarmup3")):
+        assert differing(six[a][1], three[b][1]) == {"population.warmup_turns"}
+        assert three[b][1].population.warmup_turns == 3 and three[b][0].seeds == six[a][0].seeds
