@@ -297,12 +297,15 @@ def main() -> None:
 
         if importlib.util.find_spec("morl_baselines") is None:
             parser.error("--runs peer:...: morl-baselines is not installed; pip install -e '.[bench]'")
+    if args.summary_only:
+        print(json.dumps(summary(args.runs, args)))
+        return
     Path(args.out).mkdir(parents=True, exist_ok=True)
     if args.job:
         job(args)
         return
     todo = [(run, seed) for seed in args.seeds for run in args.runs
-            if not args.summary_only and not (Path(args.out) / f"{run.replace(':', '-')}-s{seed}.json").exists()]  # fmt: skip
+            if not (Path(args.out) / f"{run.replace(':', '-')}-s{seed}.json").exists()]  # fmt: skip
     running: list[subprocess.Popen] = []
     common = ["--env", args.env, "--steps", str(args.steps), "--exchange", str(args.exchange), "--out", args.out,
               "--eval-episodes", str(args.eval_episodes), "--threads", str(args.threads)]  # fmt: skip
