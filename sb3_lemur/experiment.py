@@ -489,7 +489,7 @@ def execute(spec: RunSpec, threads: int, launcher: Launcher | None = None) -> Ru
         return RunOutcome(spec, "failed", command=tuple(command), message=problem)
     spec.log_folder.mkdir(parents=True, exist_ok=True)
     env = launcher.environment(threads)
-    print(f"{'resuming' if spec.action == 'resume' else 'starting':>9} {_label(spec)}: {spec.stdout_log}", flush=True)
+    _say(f"{'resuming' if spec.action == 'resume' else 'starting':>9} {_label(spec)}: {spec.stdout_log}")
     start = time.perf_counter()
     with open(spec.stdout_log, "a") as log:
         log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(command)}\n")
@@ -509,6 +509,13 @@ def execute(spec: RunSpec, threads: int, launcher: Launcher | None = None) -> Ru
         return RunOutcome(spec, "failed", seconds=seconds, command=tuple(command), message=message)
     status = "resumed" if spec.action == "resume" else "done"
     return RunOutcome(spec, status, _hypervolume(spec.run_dir), seconds, tuple(command))
+
+
+def _say(line: str) -> None:
+    """Print one line in one write: the local pool's threads announce their runs at once, and ``print`` writes the
+    text and its newline separately, so two announcements could share a line."""
+    sys.stdout.write(line + "\n")
+    sys.stdout.flush()
 
 
 def _label(spec: RunSpec) -> str:

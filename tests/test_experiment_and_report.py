@@ -127,6 +127,26 @@ def test_a_failed_run_makes_the_exit_status_non_zero(tmp_path, monkeypatch, caps
     assert ("exit status 1: fake train" if returncode else "without writing") in out
 
 
+def test_each_run_announcement_is_one_write_of_a_whole_line(tmp_path, monkeypatch):
+    """Runs start in pool threads at once: a line written in two pieces (text, then newline) can interleave."""
+    writes: list[str] = []
+
+    class Recorder:
+        def write(self, text: str) -> int:
+            writes.append(text)
+            return len(text)
+
+        def flush(self) -> None:
+            pass
+
+    run, _ = fake_train()
+    monkeypatch.setattr(experiment, "run_child", run)
+    monkeypatch.setattr("sys.stdout", Recorder())
+    experiment.main([str(tiny_file(tmp_path)), "-f", str(tmp_path / "logs"), "--max-procs", "2"])
+    announcements = [text for text in writes if "starting" in text]
+    assert len(announcements) == 2 and all(text.endswith("\n") and text.count("\n") == 1 for text in announcements)
+
+
 # ---------------------------------------------------------------------- validation
 def run_entry(**values) -> dict:
     return {"algo": "lemur", "env": ENV, **values}
