@@ -3,7 +3,9 @@
 # once. Against morl-baselines' MORL/D on the Oracle this reaches the peer's front sooner
 # (bench/sample_efficiency.py, ours:default@batched-seqwarmup3); this file asks whether LEMUR keeps the sequential
 # engine's policy set with it. Same budget, query settings and seeds as engine_seqwarmup_cheetah.yml; the first 15k
-# MORL env steps are its runs' own. Files under docs/evidence/engine/mo-halfcheetah-v5/runs/<name>_s<seed>/.
+# MORL env steps are its runs' own. Files under docs/evidence/engine/mo-halfcheetah-v5/runs/<name>_s<seed>/. On 7 seeds
+# LEMUR's policy set is at 0.94x the sequential engine's (six turns: 0.975x), the Oracle's at 0.995x six turns'
+# (docs/results.md, "LEMUR on the batched engine").
 #
 #   python -m sb3_lemur.experiment experiments/engine_seqwarmup3_cheetah.yml --max-procs 2     # resumes; skips finished runs
 log_dir: logs/engine_seqwarmup3_cheetah

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -368,3 +369,16 @@ def test_the_three_turn_warmup_runs_differ_from_the_six_turn_ones_only_in_their_
     for a, b in (("lemur_batched_seqwarmup", "lemur_batched_seqwarmup3"), ("batched_seqwarmup", "batched_seqwarmup3")):
         assert differing(six[a][1], three[b][1]) == {"population.warmup_turns"}
         assert three[b][1].population.warmup_turns == 3 and three[b][0].seeds == six[a][0].seeds
+
+
+def test_the_three_turn_evidence_runs_were_written_by_that_file():
+    """Each committed three-turn run: the file's seed, algorithm and engine settings, a finished 60k-step result."""
+    runs_dir = EXPERIMENTS.parent / "docs" / "evidence" / "engine" / CHEETAH / "runs"
+    for name, (entry, config) in configs(EXPERIMENTS / "engine_seqwarmup3_cheetah.yml").items():
+        for seed in entry.seeds:
+            folder = runs_dir / f"{name}_s{seed}"
+            written = yaml.safe_load((folder / "config.yml").read_text())["population"]
+            assert (written["engine"], written["warmup_turns"], written["warmup_engine"]) == ("batched", 3, "sequential")
+            results = json.loads((folder / "results.json").read_text())
+            assert (results["seed"], results["algo"], results["env"]) == (seed, entry.algo, CHEETAH), folder
+            assert results["env_steps"] >= config.n_timesteps and results["hypervolume"] > 0, folder
