@@ -512,8 +512,8 @@ def execute(spec: RunSpec, threads: int, launcher: Launcher | None = None) -> Ru
 
 
 def _say(line: str) -> None:
-    """Print one line in one write: the local pool's threads announce their runs at once, and ``print`` writes the
-    text and its newline separately, so two announcements could share a line."""
+    """Print one line in one write: the local pool's threads announce their runs while the main thread reports the
+    finished ones, and ``print`` writes the text and its newline separately, so two lines could share one."""
     sys.stdout.write(line + "\n")
     sys.stdout.flush()
 
@@ -641,7 +641,7 @@ def run_experiment(
             for i, outcome in finished:
                 outcomes[i] = outcome
                 line = f"{outcome.status:>9} {_label(outcome.spec)} in {outcome.seconds:.1f} s {outcome.message}"
-                print(line.rstrip(), flush=True)
+                _say(line.rstrip())
     return [outcomes[i] for i in range(len(specs))]
 
 
